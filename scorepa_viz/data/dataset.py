@@ -1,0 +1,100 @@
+"""torch Dataset over a ShapeFile and a collate that pads shapes into (B, P, ...) batches."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+
+from ..geometry import pose7_to_pose6
+from .h5format import ShapeFile
+from .process import MAX_PARTS, ShapeRecord
+
+INSTANCE_DIM = 20
+
+
+@dataclass
+class Batch:
+    """A padded batch of B shapes with up to P parts.
+
+    part_pcs (B, P, N, 3) canonical clouds; poses7 (B, P, 7) ground truth (t, q wxyz);
+    poses6 (B, P, 6) ground truth (t, Euler xyz); valid (B, P) bool; instance (B, P, 20) one-hot
+    index of a part among its equivalent copies; geo_part_ids (B, P) (-1 on padding);
+    contact_points (B, P, P, 4); order (B, P): the record's part index at each slot (-1 on padding).
+    """
+
+    part_pcs: torch.Tensor
+    poses7: torch.Tensor
+    poses6: torch.Tensor
+    valid: torch.Tensor
+    instance: torch.Tensor
+    geo_part_ids: torch.Tensor
+    contact_points: torch.Tensor
+    order: torch.Tensor
+
+    def to(self, device) -> "Batch":
+        return Batch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+
+def instance_one_hot(geo_part_ids: np.ndarray, dim: int = INSTANCE_DIM) -> np.ndarray:
+    """(P,) ids -> (P, dim) one-hot of each part's rank among the parts sharing its id (in order)."""
+    out = np.zeros((len(geo_part_ids), dim), dtype=np.float32)
+    seen: dict[int, int] = {}
+    for i, g in enumerate(geo_part_ids.tolist()):
+        k = seen.get(g, 0)
+        seen[g] = k + 1
+        out[i, min(k, dim - 1)] = 1.0
+    return out
+
+
+def collate(records: list[ShapeRecord], shuffle: bool = False, generator: torch.Generator | None = None,
+            num_points: int | None = None, max_parts: int | None = None) -> Batch:
+    """Pad records into a Batch. shuffle: random part order per shape (the task's input is unordered).
+
+    num_points: keep only the first N points of each cloud (points are sampled in random order).
+    max_parts: pad to this many parts instead of the batch maximum.
+    """
+    B = len(records)
+    P = max_parts or max(r.num_parts for r in records)
+    N = num_points or records[0].part_pcs.shape[1]
+    pcs = torch.zeros(B, P, N, 3)
+    poses7 = torch.zeros(B, P, 7)
+    poses7[..., 3] = 1.0  # identity quaternion on padding keeps conversions finite
+    valid = torch.zeros(B, P, dtype=torch.bool)
+    instance = torch.zeros(B, P, INSTANCE_DIM)
+    geo = torch.full((B, P), -1, dtype=torch.long)
+    contacts = torch.zeros(B, P, P, 4)
+    order = torch.full((B, P), -1, dtype=torch.long)
+    for b, r in enumerate(records):
+        n = r.num_parts
+        if n > P:
+            raise ValueError(f"shape {r.shape_id} has {n} parts, more than the {P} this batch allows")
+        perm = torch.randperm(n, generator=generator) if shuffle else torch.arange(n)
+        idx = perm.numpy()
+        pcs[b, :n] = torch.from_numpy(r.part_pcs[idx, :N])
+        poses7[b, :n] = torch.from_numpy(r.part_poses[idx])
+        valid[b, :n] = True
+        geo_b = r.geo_part_ids[idx]
+        geo[b, :n] = torch.from_numpy(geo_b.astype(np.int64))
+        instance[b, :n] = torch.from_numpy(instance_one_hot(geo_b))
+        contacts[b, :n, :n] = torch.from_numpy(r.contact_points[idx][:, idx])
+        order[b, :n] = perm
+    return Batch(pcs, poses7, pose7_to_pose6(poses7), valid, instance, geo, contacts, order)
+
+
+class PartDataset(torch.utils.data.Dataset):
+    """Shapes of one ShapeFile; items are ShapeRecords, batched by `collate`."""
+
+    def __init__(self, file: ShapeFile, max_parts: int = MAX_PARTS):
+        self.file = file
+        self.max_parts = max_parts
+
+    def __len__(self) -> int:
+        return len(self.file)
+
+    def __getitem__(self, i: int) -> ShapeRecord:
+        rec = self.file[i]
+        if rec.num_parts > self.max_parts:
+            raise ValueError(f"{self.file.path}: shape {rec.shape_id} has {rec.num_parts} parts; the model takes at most {self.max_parts}")
+        return rec

@@ -1,0 +1,29 @@
+"""Generate a split of synthetic shapes: seeded, one independent seed per shape."""
+
+from __future__ import annotations
+
+from typing import Iterator
+
+import numpy as np
+
+from .process import ShapeRecord, process_raw_shape
+from .synthetic import generate_raw_shape
+
+
+def shape_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """Shape `index` of a split seeded `seed`: independent of how many shapes the split has."""
+    return np.random.SeedSequence([seed, index])
+
+
+def generate_record(category: str, seed: int, index: int) -> ShapeRecord:
+    """Shape `index` of the split seeded `seed`, processed into the dataset conventions."""
+    gen_seed, proc_seed = shape_seed(seed, index).spawn(2)
+    raw = generate_raw_shape(category, np.random.default_rng(gen_seed))
+    return process_raw_shape(raw, shape_id=f"{category}_{seed}_{index:05d}",
+                             seed=int(proc_seed.generate_state(1)[0]))
+
+
+def generate_records(category: str, num: int, seed: int, start: int = 0) -> Iterator[ShapeRecord]:
+    """Shapes start .. start + num - 1 of the split seeded `seed`."""
+    for i in range(start, start + num):
+        yield generate_record(category, seed, i)

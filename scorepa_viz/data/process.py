@@ -1,0 +1,170 @@
+"""Turn raw parts into the DGL prepared-data conventions (Huang et al. 2020), which Score-PA follows.
+
+- 1000 points sampled on each part's surface;
+- each part in its own canonical frame: its oriented bounding box (trimesh.bounds.oriented_bounds),
+  centred at the box centre; the pose (t, q wxyz) maps canonical points into the shape, det R = +1;
+- the whole shape scaled so the largest box extent over its parts is 1, +y up, centred at the
+  centre of its bounding box;
+- geo_part_ids: same semantic label and box sizes within 10 % share an id;
+- contact points [P, P, 4]: for each ordered pair, the closest point pair of the assembled clouds;
+  in contact when its squared distance < 1e-3; [flag, point on part i in part i's frame].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+NUM_POINTS = 1000
+CONTACT_SQ_THRESHOLD = 1e-3
+GEO_EXTENT_TOLERANCE = 0.10
+MAX_PARTS = 20
+
+
+@dataclass(frozen=True)
+class ShapeRecord:
+    """One shape in the dataset format. numpy arrays; P parts.
+
+    part_pcs (P, 1000, 3) float32 canonical clouds; part_poses (P, 7) float32 (t, q wxyz);
+    geo_part_ids (P,) int32; contact_points (P, P, 4) float32;
+    meshes: canonical (vertices (V, 3) float32, faces (F, 3) int32) per part, or None;
+    labels: semantic label per part, or None.
+    """
+
+    shape_id: str
+    category: str
+    part_pcs: np.ndarray
+    part_poses: np.ndarray
+    geo_part_ids: np.ndarray
+    contact_points: np.ndarray
+    meshes: list[tuple[np.ndarray, np.ndarray]] | None = None
+    labels: list[str] | None = None
+
+    @property
+    def num_parts(self) -> int:
+        return int(self.part_pcs.shape[0])
+
+
+def _matrix_to_quat_wxyz(r: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> (4,) unit quaternion wxyz, w >= 0."""
+    q = trimesh.transformations.quaternion_from_matrix(r)  # trimesh returns wxyz
+    return q if q[0] >= 0 else -q
+
+
+def assembled_points(part_pcs: np.ndarray, part_poses: np.ndarray) -> np.ndarray:
+    """Place canonical clouds (P, N, 3) by poses (P, 7) -> (P, N, 3); p' = R p + t."""
+    out = np.empty_like(part_pcs)
+    for i, (pc, pose) in enumerate(zip(part_pcs, part_poses)):
+        r = trimesh.transformations.quaternion_matrix(pose[3:])[:3, :3]
+        out[i] = pc @ r.T + pose[:3]
+    return out
+
+
+def compute_contact_points(part_pcs: np.ndarray, part_poses: np.ndarray,
+                           threshold: float = CONTACT_SQ_THRESHOLD) -> np.ndarray:
+    """Contact points (P, P, 4) from the ground-truth assembly of clouds (P, N, 3) and poses (P, 7)."""
+    P = part_pcs.shape[0]
+    world = assembled_points(part_pcs.astype(np.float64), part_poses.astype(np.float64))
+    trees = [cKDTree(w) for w in world]
+    contacts = np.zeros((P, P, 4), dtype=np.float32)
+    for i in range(P):
+        for j in range(i + 1, P):
+            dist, idx = trees[j].query(world[i], k=1)
+            a = int(np.argmin(dist))
+            if dist[a] ** 2 < threshold:
+                contacts[i, j] = (1.0, *part_pcs[i, a])
+                contacts[j, i] = (1.0, *part_pcs[j, idx[a]])
+    return contacts
+
+
+def compute_geo_part_ids(labels: list[str], extents: np.ndarray,
+                         tolerance: float = GEO_EXTENT_TOLERANCE) -> np.ndarray:
+    """Equivalence classes (P,) int32: same label and sorted box extents (P, 3) within a relative tolerance."""
+    ids = np.full(len(labels), -1, dtype=np.int32)
+    sizes = np.sort(extents, axis=1)
+    next_id = 0
+    for i in range(len(labels)):
+        if ids[i] >= 0:
+            continue
+        ids[i] = next_id
+        for j in range(i + 1, len(labels)):
+            if ids[j] < 0 and labels[j] == labels[i]:
+                rel = np.abs(sizes[j] - sizes[i]) / np.maximum(sizes[i], 1e-9)
+                if np.all(rel <= tolerance):
+                    ids[j] = next_id
+        next_id += 1
+    return ids
+
+
+def process_raw_shape(raw, shape_id: str, seed: int) -> ShapeRecord:
+    """RawShape (data.synthetic) -> ShapeRecord in the DGL conventions. Deterministic given seed."""
+    parts = raw.parts
+    if not 1 <= len(parts) <= MAX_PARTS:
+        raise ValueError(f"shape {shape_id}: {len(parts)} parts, need 1..{MAX_PARTS}")
+    rng = np.random.default_rng(seed)
+    # One canonical frame and one point sample per template, so that copies are exactly equivalent.
+    templates: dict[int, tuple[np.ndarray, np.ndarray, trimesh.Trimesh, np.ndarray]] = {}
+    for part in parts:
+        if part.template_key in templates:
+            continue
+        to_box, extents = trimesh.bounds.oriented_bounds(part.template)
+        if np.linalg.det(to_box[:3, :3]) < 0:  # keep det R = +1: flip one box axis
+            to_box = np.diag([1.0, 1.0, -1.0, 1.0]) @ to_box
+        canon = part.template.copy()
+        canon.apply_transform(to_box)
+        pts, _ = trimesh.sample.sample_surface(canon, NUM_POINTS, seed=rng)
+        templates[part.template_key] = (to_box, np.asarray(extents, dtype=np.float64), canon, pts)
+
+    poses_m = [part.transform @ np.linalg.inv(templates[part.template_key][0]) for part in parts]
+    extents = np.stack([templates[p.template_key][1] for p in parts])
+    scale = 1.0 / float(extents.max())
+    # Centre the shape at the centre of its axis-aligned bounds.
+    world = [trimesh.transform_points(templates[p.template_key][2].vertices, m) for p, m in zip(parts, poses_m)]
+    allv = np.concatenate(world)
+    centre = (allv.min(0) + allv.max(0)) / 2
+
+    part_pcs = np.stack([templates[p.template_key][3] * scale for p in parts]).astype(np.float32)
+    part_poses = np.zeros((len(parts), 7), dtype=np.float32)
+    for i, m in enumerate(poses_m):
+        part_poses[i, :3] = (m[:3, 3] - centre) * scale
+        part_poses[i, 3:] = _matrix_to_quat_wxyz(m[:3, :3])
+    meshes = []
+    for p in parts:
+        canon = templates[p.template_key][2]
+        meshes.append((np.asarray(canon.vertices * scale, dtype=np.float32), np.asarray(canon.faces, dtype=np.int32)))
+    labels = [p.label for p in parts]
+    return ShapeRecord(
+        shape_id=shape_id,
+        category=raw.category,
+        part_pcs=part_pcs,
+        part_poses=part_poses,
+        geo_part_ids=compute_geo_part_ids(labels, extents * scale),
+        contact_points=compute_contact_points(part_pcs, part_poses),
+        meshes=meshes,
+        labels=labels,
+    )
+
+
+def validate_record(rec: ShapeRecord, where: str) -> None:
+    """Raise ValueError with a one-line reason when a record breaks the format."""
+    P = rec.part_pcs.shape[0] if rec.part_pcs.ndim == 3 else -1
+    if P < 1 or P > MAX_PARTS:
+        raise ValueError(f"{where}: shape {rec.shape_id} has {max(P, 0)} parts; supported is 1..{MAX_PARTS}")
+    checks = [
+        (rec.part_pcs.shape[1:] == (rec.part_pcs.shape[1], 3), "part_pcs must be [P, N, 3]"),
+        (rec.part_poses.shape == (P, 7), f"part_poses must be [{P}, 7], got {list(rec.part_poses.shape)}"),
+        (rec.geo_part_ids.shape == (P,), f"geo_part_ids must be [{P}], got {list(rec.geo_part_ids.shape)}"),
+        (rec.contact_points.shape == (P, P, 4), f"contact_points must be [{P}, {P}, 4], got {list(rec.contact_points.shape)}"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise ValueError(f"{where}: shape {rec.shape_id}: {msg}")
+    for name in ("part_pcs", "part_poses", "contact_points"):
+        if not np.all(np.isfinite(getattr(rec, name))):
+            raise ValueError(f"{where}: shape {rec.shape_id}: {name} contains NaN or Inf")
+    qn = np.linalg.norm(rec.part_poses[:, 3:], axis=1)
+    if np.any(np.abs(qn - 1) > 1e-3):
+        raise ValueError(f"{where}: shape {rec.shape_id}: part_poses quaternions are not unit length")

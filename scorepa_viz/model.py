@@ -1,0 +1,223 @@
+"""The Score-PA score network S_theta(Q, t | P) (paper §3.2), sized like the official implementation.
+
+PointNet part encoder -> per-part feature; pose encoder (linear 6 -> F); Gaussian Fourier time
+embedding + linear + swish; a 20-d instance one-hot among equivalent parts; three EdgeConv layers
+over the fully connected part graph, each fed [h, time embedding, part feature, instance label];
+a 6-D output divided by sigma_t.
+
+Batches are padded: poses (B, P, 6), part clouds (B, P, N, 3), valid (B, P) bool.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from .sde import VESDE
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the score network. Defaults are the paper-sized network."""
+
+    feat_len: int = 256  # official `feat_len`: part feature, pose code, time code and hidden width
+    pointnet_channels: tuple[int, ...] = (64, 64, 64, 128, 1024)  # vanilla PointNet per-point MLP
+    instance_dim: int = 20  # one-hot index of a part among its equivalent copies (max 20 parts)
+    num_edgeconv: int = 3
+    fourier_scale: float = 30.0  # Song et al.'s Gaussian Fourier features scale
+    encoder_points: int = 1000  # points per part seen by the encoder (a CPU model may use fewer)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["pointnet_channels"] = list(self.pointnet_channels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        d = dict(d)
+        d["pointnet_channels"] = tuple(d["pointnet_channels"])
+        return cls(**d)
+
+
+class PointNetEncoder(nn.Module):
+    """Vanilla PointNet: shared per-point MLP with BatchNorm, max-pool, linear to feat_len."""
+
+    def __init__(self, channels: tuple[int, ...], feat_len: int):
+        super().__init__()
+        layers: list[nn.Module] = []
+        c_in = 3
+        for c in channels:
+            layers += [nn.Conv1d(c_in, c, 1), nn.BatchNorm1d(c), nn.ReLU()]
+            c_in = c
+        self.point_mlp = nn.Sequential(*layers)
+        self.head = nn.Sequential(nn.Linear(c_in, feat_len), nn.BatchNorm1d(feat_len), nn.ReLU())
+
+    def forward(self, pcs: torch.Tensor) -> torch.Tensor:
+        """pcs: (M, N, 3) part clouds -> (M, feat_len)."""
+        x = self.point_mlp(pcs.transpose(1, 2))  # (M, C, N)
+        return self.head(x.amax(dim=-1))
+
+
+class GaussianFourierProjection(nn.Module):
+    """Fixed random Fourier features of t (Song et al. 2021)."""
+
+    def __init__(self, dim: int, scale: float):
+        super().__init__()
+        self.register_buffer("W", torch.randn(dim // 2) * scale)
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        proj = t[:, None] * self.W[None, :] * (2 * math.pi)
+        return torch.cat([torch.sin(proj), torch.cos(proj)], dim=-1)
+
+
+class EdgeConv(nn.Module):
+    """h_i' = max_j MLP([x_i, x_j - x_i]) over the fully connected graph of real parts (self included).
+
+    MLP = Linear(2D, H) -> ReLU -> Linear(H, out). The first layer is linear in [x_i, x_j - x_i], so
+    W [x_i, x_j - x_i] = (W_a - W_b) x_i + W_b x_j: it is computed per node and broadcast over edges,
+    the same function with far fewer FLOPs than the per-edge form (`forward_reference`).
+    Self-edges are kept so a one-part shape still has a message.
+    """
+
+    def __init__(self, in_dim: int, hidden: int, out_dim: int):
+        super().__init__()
+        self.lin1 = nn.Linear(2 * in_dim, hidden)
+        self.lin2 = nn.Linear(hidden, out_dim)
+        self.in_dim = in_dim
+
+    def node_terms(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """x: (..., D) -> (centre term (W_a - W_b) x + b, neighbour term W_b x), each (..., H)."""
+        w_a, w_b = self.lin1.weight[:, : self.in_dim], self.lin1.weight[:, self.in_dim :]
+        return x @ (w_a - w_b).T + self.lin1.bias, x @ w_b.T
+
+    def aggregate(self, centre: torch.Tensor, neigh: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """centre, neigh: (B, P, H); valid: (B, P) -> (B, P, out) max over real neighbours j."""
+        edge = torch.relu(centre[:, :, None, :] + neigh[:, None, :, :])  # (B, P_i, P_j, H)
+        msg = self.lin2(edge)  # (B, P_i, P_j, out)
+        msg = msg.masked_fill(~valid[:, None, :, None], float("-inf"))
+        out = msg.amax(dim=2)
+        return out.masked_fill(~valid[..., None], 0.0)
+
+    def forward(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """x: (B, P, D), valid: (B, P) -> (B, P, out)."""
+        centre, neigh = self.node_terms(x)
+        return self.aggregate(centre, neigh, valid)
+
+    def forward_reference(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """The straightforward per-edge form, as the official code computes it (for tests/benchmarks)."""
+        B, P, D = x.shape
+        x_i = x[:, :, None, :].expand(B, P, P, D)
+        x_j = x[:, None, :, :].expand(B, P, P, D)
+        msg = self.lin2(torch.relu(self.lin1(torch.cat([x_i, x_j - x_i], dim=-1))))  # (B, P, P, out)
+        msg = msg.masked_fill(~valid[:, None, :, None], float("-inf"))
+        return msg.amax(dim=2).masked_fill(~valid[..., None], 0.0)
+
+
+@dataclass
+class Condition:
+    """What the network needs from the parts, computed once per shape and reused at every step.
+
+    part_feat: (B, P, F) PointNet features; instance: (B, P, I) one-hot; valid: (B, P) bool.
+    cond_terms: per EdgeConv layer, the (centre, neighbour) contributions of [part_feat, instance],
+    which never change during sampling.
+    """
+
+    part_feat: torch.Tensor
+    instance: torch.Tensor
+    valid: torch.Tensor
+    cond_terms: list[tuple[torch.Tensor, torch.Tensor]]
+
+    def repeat(self, k: int) -> "Condition":
+        """Repeat each shape k times along the batch: (B, ...) -> (B * k, ...), shape-major."""
+        rep = lambda x: x.repeat_interleave(k, dim=0)  # noqa: E731
+        return Condition(
+            rep(self.part_feat), rep(self.instance), rep(self.valid),
+            [(rep(c), rep(n)) for c, n in self.cond_terms],
+        )
+
+
+class ScoreNet(nn.Module):
+    """S_theta(Q, t | P): (B, P, 6) poses at time t (B,) -> (B, P, 6) score estimate."""
+
+    def __init__(self, config: ModelConfig = ModelConfig(), sde: VESDE = VESDE()):
+        super().__init__()
+        self.config = config
+        self.sde = sde
+        F, I = config.feat_len, config.instance_dim
+        self.part_encoder = PointNetEncoder(config.pointnet_channels, F)
+        self.pose_encoder = nn.Linear(6, F)
+        self.time_embed = nn.Sequential(GaussianFourierProjection(F, config.fourier_scale), nn.Linear(F, F))
+        in_dim = F + F + F + I  # [h, time embedding, part feature, instance label]
+        outs = [F] * (config.num_edgeconv - 1) + [6]
+        self.convs = nn.ModuleList(EdgeConv(in_dim, F, o) for o in outs)
+
+    # -- conditioning --------------------------------------------------------------------------
+    def encode_parts(self, part_pcs: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """part_pcs: (B, P, N, 3), valid: (B, P) -> (B, P, F); padded parts get zeros.
+
+        Only real parts go through the encoder, so padding never changes BatchNorm statistics.
+        """
+        B, P, N, _ = part_pcs.shape
+        n = min(N, self.config.encoder_points)
+        feats = part_pcs.new_zeros(B, P, self.config.feat_len)
+        feats[valid] = self.part_encoder(part_pcs[valid][:, :n])
+        return feats
+
+    def condition(self, part_pcs: torch.Tensor, instance: torch.Tensor, valid: torch.Tensor) -> Condition:
+        """Everything that depends on the parts only: (B, P, N, 3), (B, P, I), (B, P) -> Condition."""
+        part_feat = self.encode_parts(part_pcs, valid)
+        return self.condition_from_features(part_feat, instance, valid)
+
+    def condition_from_features(self, part_feat: torch.Tensor, instance: torch.Tensor, valid: torch.Tensor) -> Condition:
+        F = self.config.feat_len
+        static = torch.cat([part_feat, instance], dim=-1)  # (B, P, F + I)
+        terms = []
+        for conv in self.convs:
+            w_a, w_b = conv.lin1.weight[:, :conv.in_dim], conv.lin1.weight[:, conv.in_dim:]
+            # Columns 2F: of each half act on [part feature, instance label].
+            terms.append((static @ (w_a - w_b)[:, 2 * F:].T, static @ w_b[:, 2 * F:].T))
+        return Condition(part_feat, instance, valid.bool(), terms)
+
+    # -- score ---------------------------------------------------------------------------------
+    def score(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
+        """poses: (B, P, 6), t: (B,) -> score (B, P, 6); zero on padded parts."""
+        F = self.config.feat_len
+        temb = self.time_embed(t)
+        temb = temb * torch.sigmoid(temb)  # swish
+        h = self.pose_encoder(poses)
+        for k, conv in enumerate(self.convs):
+            w_a, w_b = conv.lin1.weight[:, :conv.in_dim], conv.lin1.weight[:, conv.in_dim:]
+            w_c, w_n = (w_a - w_b)[:, :F], w_b[:, :F]
+            # Time embedding is shared by all parts of a shape: project once per shape, broadcast.
+            t_c = temb @ (w_a - w_b)[:, F:2 * F].T + conv.lin1.bias  # (B, H)
+            t_n = temb @ w_b[:, F:2 * F].T
+            static_c, static_n = cond.cond_terms[k]
+            centre = h @ w_c.T + static_c + t_c[:, None, :]
+            neigh = h @ w_n.T + static_n + t_n[:, None, :]
+            h = conv.aggregate(centre, neigh, cond.valid)
+            if k < len(self.convs) - 1:
+                h = torch.relu(h)
+        std = self.sde.marginal_std(t)
+        return h / (std[:, None, None] + 1e-7)
+
+    def score_reference(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
+        """The same function computed per edge, the way the official implementation does."""
+        temb = self.time_embed(t)
+        temb = temb * torch.sigmoid(temb)
+        B, P, _ = poses.shape
+        h = self.pose_encoder(poses)
+        for k, conv in enumerate(self.convs):
+            x = torch.cat([h, temb[:, None, :].expand(B, P, -1), cond.part_feat, cond.instance], dim=-1)
+            h = conv.forward_reference(x, cond.valid)
+            if k < len(self.convs) - 1:
+                h = torch.relu(h)
+        std = self.sde.marginal_std(t)
+        return h / (std[:, None, None] + 1e-7)
+
+    def forward(self, poses: torch.Tensor, t: torch.Tensor, part_pcs: torch.Tensor,
+                instance: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """poses (B, P, 6), t (B,), part_pcs (B, P, N, 3), instance (B, P, I), valid (B, P) -> (B, P, 6)."""
+        return self.score(poses, t, self.condition(part_pcs, instance, valid))

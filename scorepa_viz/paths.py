@@ -1,0 +1,22 @@
+"""Where the shipped assets live: checkpoints/ and the fixed test splits, both at the repository root."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CHECKPOINT_DIR = REPO_ROOT / "checkpoints"
+TEST_SPLIT_DIR = REPO_ROOT / "data" / "test"
+TEST_SPLIT_VERSION = "v1"  # bump when the generator changes the shapes of the fixed test split
+TEST_SPLIT_SEED = 20231120  # fixed seed of the committed test splits (never used for training)
+
+
+def default_checkpoint(category: str, kind: str = "score") -> Path:
+    """The shipped checkpoint of a category: checkpoints/<category>.safetensors (bglobal: <category>_bglobal)."""
+    suffix = "" if kind == "score" else f"_{kind}"
+    return CHECKPOINT_DIR / f"{category}{suffix}.safetensors"
+
+
+def test_split(category: str) -> Path:
+    """The fixed, versioned test split of a category."""
+    return TEST_SPLIT_DIR / f"{category}_test_{TEST_SPLIT_VERSION}.h5"
