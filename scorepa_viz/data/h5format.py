@@ -67,8 +67,9 @@ class ShapeFile:
     Safe to use from DataLoader workers: the handle is reopened in each process.
     """
 
-    def __init__(self, path: str | os.PathLike, category: str | None = None):
+    def __init__(self, path: str | os.PathLike, category: str | None = None, load_meshes: bool = True):
         self.path = Path(path)
+        self.load_meshes = load_meshes
         if not self.path.exists():
             raise DatasetError(f"{self.path}: no such dataset file")
         try:
@@ -104,7 +105,7 @@ class ShapeFile:
         key = self.keys[i]
         try:
             g = self._file()[key]
-            rec = _read_group(g, key, self.category)
+            rec = _read_group(g, key, self.category, self.load_meshes)
         except (OSError, KeyError) as e:
             raise DatasetError(f"{self.path}: shape {key} can't be read ({e})") from None
         try:
@@ -117,7 +118,7 @@ class ShapeFile:
         return {**self.__dict__, "_h5": None, "_pid": -1}
 
 
-def _read_group(g: h5py.Group, key: str, category: str) -> ShapeRecord:
+def _read_group(g: h5py.Group, key: str, category: str, load_meshes: bool = True) -> ShapeRecord:
     for name in ("part_pcs", "part_poses", "geo_part_ids"):
         if name not in g:
             raise KeyError(f"missing dataset {name!r}")
@@ -130,7 +131,7 @@ def _read_group(g: h5py.Group, key: str, category: str) -> ShapeRecord:
     else:
         contacts = np.zeros((0, 0, 4), dtype=np.float32)  # validate_record reports the bad shapes
     meshes = None
-    if "mesh_vertices" in g:
+    if load_meshes and "mesh_vertices" in g:
         v_all, f_all = np.asarray(g["mesh_vertices"]), np.asarray(g["mesh_faces"])
         v_off = np.concatenate([[0], np.cumsum(g["mesh_vertex_counts"])])
         f_off = np.concatenate([[0], np.cumsum(g["mesh_face_counts"])])

@@ -1,0 +1,186 @@
+"""`scorepa-viz`: the viewer by default, plus `data`, `train`, `eval`, `record` and `replay` subcommands.
+
+    scorepa-viz --category chair                      launch the viewer (same as `scorepa-viz view ...`)
+    scorepa-viz data generate|convert-dgl|preview     datasets
+    scorepa-viz train --category chair                train (or `--model bglobal`)
+    scorepa-viz eval --category chair                 the paper's Table 1 / Table 2 forms
+    scorepa-viz record ... / replay <file>            videos and standalone replays
+
+Errors in what the user passed (files, categories, values) print one line and exit with status 2;
+set SCOREPA_DEBUG=1 for the traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+Category = Literal["chair", "table", "lamp"]
+
+
+class UserError(Exception):
+    """A problem with what the user asked for; printed as one line."""
+
+
+# -- data ----------------------------------------------------------------------------------------
+def data_generate(category: Category, out: Path, split: str = "train", num: int = 6000, seed: int = 0,
+                  workers: int = 1) -> None:
+    """Generate synthetic PartNet-like shapes into an HDF5 file, with a progress bar.
+
+    Args:
+        category: chair, table or lamp.
+        out: the HDF5 file to write (written atomically).
+        split: split name stored in the file (train, val, test).
+        num: number of shapes.
+        seed: split seed; shape i depends only on (seed, i).
+        workers: processes generating in parallel.
+    """
+    from tqdm import tqdm
+
+    from .data.generate import generate_record
+    from .data.h5format import write_shapes
+
+    if num < 1:
+        raise UserError(f"--num must be >= 1, got {num}")
+
+    def records():
+        if workers <= 1:
+            for i in range(num):
+                yield generate_record(category, seed, i)
+            return
+        import multiprocessing as mp
+        from functools import partial
+
+        with mp.get_context("fork").Pool(workers) as pool:
+            yield from pool.imap(partial(_gen_one, category, seed), range(num), chunksize=8)
+
+    bar = tqdm(records(), total=num, desc=f"generate {category}/{split}")
+    n = write_shapes(out, bar, category=category, split=split,
+                     attrs={"generator": "scorepa_viz.data.synthetic", "seed": seed, "num": num})
+    print(f"wrote {n} {category} shapes to {out}")
+
+
+def _gen_one(category, seed, i):
+    from .data.generate import generate_record
+
+    return generate_record(category, seed, i)
+
+
+def data_convert_dgl(root: Path, category: str, split: str, out: Path, trust_pickle: bool = False) -> None:
+    """Convert the DGL prepared PartNet data (<root>/<Cat>.<split>.npy, shape_data/, contact_points/) to HDF5.
+
+    Args:
+        root: the prepared-data directory.
+        category: Chair, Table or Lamp.
+        split: train, val or test.
+        out: the HDF5 file to write.
+        trust_pickle: the .npy files are pickles, and loading a pickle can run code; pass this only for files you trust.
+    """
+    from tqdm import tqdm
+
+    from .data.dgl import iter_dgl_split, read_shape_ids
+    from .data.h5format import write_shapes
+
+    n_ids = len(read_shape_ids(root, category, split, trust_pickle))
+    bar = tqdm(iter_dgl_split(root, category, split, trust_pickle), total=n_ids, desc=f"convert {category}/{split}")
+    n = write_shapes(out, bar, category=category.lower(), split=split, attrs={"source": "dgl", "root": str(root)})
+    print(f"wrote {n} shapes to {out}")
+
+
+def data_preview(file: Path, out: Path, num: int = 16, cols: int = 4) -> None:
+    """Render a grid of the first shapes of a file, assembled, parts coloured.
+
+    Args:
+        file: an HDF5 dataset file.
+        out: the PNG to write.
+        num: how many shapes.
+        cols: grid columns.
+    """
+    from .data.h5format import ShapeFile
+    from .data.preview import render_grid
+
+    f = ShapeFile(file)
+    print(f"wrote {render_grid([f[i] for i in range(min(num, len(f)))], out, cols=cols)}")
+
+
+# -- train / eval ---------------------------------------------------------------------------------
+def train_cmd(cfg: "TrainConfig") -> None:  # noqa: F821 (resolved at call time)
+    from .train import train
+
+    if not cfg.data_path().exists():
+        raise UserError(f"{cfg.data_path()}: no training data; make it with "
+                        f"`scorepa-viz data generate --category {cfg.category} --out {cfg.data_path()}`")
+    train(cfg)
+
+
+def _run_data(argv: list[str]) -> None:
+    tyro.extras.subcommand_cli_from_dict(
+        {"generate": data_generate, "convert-dgl": data_convert_dgl, "preview": data_preview},
+        args=argv, prog="scorepa-viz data")
+
+
+def _run_train(argv: list[str]) -> None:
+    from .train import TrainConfig
+
+    train_cmd(tyro.cli(TrainConfig, args=argv, prog="scorepa-viz train"))
+
+
+def _run_eval(argv: list[str]) -> None:
+    from .evaluate import eval_cmd
+
+    tyro.cli(eval_cmd, args=argv, prog="scorepa-viz eval")
+
+
+def _run_view(argv: list[str]) -> None:
+    from .app.server import view_cmd
+
+    tyro.cli(view_cmd, args=argv, prog="scorepa-viz")
+
+
+def _run_record(argv: list[str]) -> None:
+    from .app.record import record_cmd
+
+    tyro.cli(record_cmd, args=argv, prog="scorepa-viz record")
+
+
+def _run_replay(argv: list[str]) -> None:
+    from .app.replay import replay_cmd
+
+    tyro.cli(replay_cmd, args=argv, prog="scorepa-viz replay")
+
+
+COMMANDS = {"data": _run_data, "train": _run_train, "eval": _run_eval, "view": _run_view,
+            "record": _run_record, "replay": _run_replay}
+
+
+def main(argv: list[str]) -> int:
+    from .checkpoint import CheckpointError
+    from .data.dgl import DGLError
+    from .data.h5format import DatasetError
+
+    if argv and argv[0] in COMMANDS:
+        run, rest = COMMANDS[argv[0]], argv[1:]
+    else:
+        run, rest = _run_view, argv
+    try:
+        run(rest)
+    except (UserError, DatasetError, CheckpointError, DGLError, ValueError, FileNotFoundError) as e:
+        if os.environ.get("SCOREPA_DEBUG"):
+            raise
+        print(f"scorepa-viz: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+def entrypoint() -> None:
+    sys.exit(main(sys.argv[1:]))
+
+
+if __name__ == "__main__":
+    entrypoint()

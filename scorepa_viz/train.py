@@ -1,0 +1,244 @@
+"""Training: Score-PA by conditional denoising score matching (Algorithm 1), or the B-Global baseline.
+
+Single process, or data-parallel under torchrun (DistributedDataParallel; gloo on the CPU, nccl on
+CUDA). Resumable: `<out>/last.pt` holds model, EMA, optimiser and step; the shipped artefact is the
+EMA weights as safetensors + JSON (`<out>/<category>.safetensors`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from .assemble import assemble
+from .baselines import BGlobal, BGlobalConfig, bglobal_loss
+from .checkpoint import save_checkpoint
+from .data.dataset import Batch, collate
+from .data.generate import generate_records
+from .data.h5format import ShapeFile
+from .data.process import ShapeRecord
+from .geometry import pose6_to_pose7
+from .loss import dsm_loss
+from .metrics import MetricTotals, assembly_metrics
+from .model import ModelConfig, ScoreNet
+from .samplers import SamplerConfig, default_snr
+from .sde import VESDE
+
+# The CPU recipe: a narrower PointNet on 256 points per part; the paper's sizes are ModelConfig().
+CPU_MODEL = ModelConfig(feat_len=128, pointnet_channels=(64, 64, 128, 256), encoder_points=256)
+CPU_BGLOBAL = BGlobalConfig(feat_len=128, pointnet_channels=(64, 64, 128, 256), encoder_points=256)
+VAL_SEED = 777  # validation shapes are generated in memory from their own seed
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    lr: float = 1e-3  # the paper uses 1e-4 for 2000 epochs; a short CPU run needs a larger step
+    min_lr: float = 2e-5
+    warmup_steps: int = 200
+    weight_decay: float = 0.0
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999  # Song et al.'s EMA; the shipped weights are the EMA
+    batch_size: int = 32  # shapes per step (per process); the paper uses 16
+    noise_levels: int = 8  # (t, noise) draws per shape per encoder pass
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    category: str = "chair"
+    model: str = "score"  # "score" (Score-PA) or "bglobal" (the B-Global baseline)
+    data: str | None = None  # HDF5 training split; default data/generated/<category>_train.h5
+    out: str | None = None  # run directory; default runs/<category> (runs/<category>_bglobal)
+    steps: int = 4000
+    time_budget_min: float | None = None  # stop early (and save) after this wall time
+    seed: int = 0
+    val_every: int = 500
+    val_shapes: int = 8
+    val_samples: int = 2
+    save_every: int = 250
+    resume: bool = False
+    threads: int | None = None
+    score_net: ModelConfig = CPU_MODEL
+    bglobal_net: BGlobalConfig = CPU_BGLOBAL
+    sde: VESDE = VESDE()
+    optim: OptimConfig = OptimConfig()
+    training_eps: float = 1e-5  # t ~ U(1e-5, 1)
+
+    def out_dir(self) -> Path:
+        if self.out:
+            return Path(self.out)
+        return Path("runs") / (self.category if self.model == "score" else f"{self.category}_{self.model}")
+
+    def data_path(self) -> Path:
+        return Path(self.data) if self.data else Path("data/generated") / f"{self.category}_train.h5"
+
+
+class _LossModule(nn.Module):
+    """Wraps the network so DistributedDataParallel sees one forward per step."""
+
+    def __init__(self, net: nn.Module, cfg: TrainConfig):
+        super().__init__()
+        self.net = net
+        self.cfg = cfg
+
+    def forward(self, batch: Batch, generator: torch.Generator) -> torch.Tensor:
+        if isinstance(self.net, ScoreNet):
+            cond = self.net.condition(batch.part_pcs, batch.instance, batch.valid)
+            return dsm_loss(self.net, cond, batch.poses6, self.cfg.optim.noise_levels, self.cfg.training_eps, generator)
+        pred = self.net.predict(batch.part_pcs, batch.instance, batch.valid)
+        return bglobal_loss(pred, batch.poses7, batch.part_pcs, batch.valid, batch.geo_part_ids)
+
+
+def lr_at(step: int, cfg: OptimConfig, total: int) -> float:
+    """Linear warm-up then cosine decay to min_lr."""
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    frac = min(1.0, (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps))
+    return cfg.min_lr + 0.5 * (cfg.lr - cfg.min_lr) * (1 + math.cos(math.pi * frac))
+
+
+def _dist_info() -> tuple[int, int]:
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+
+
+def load_records(path: Path, category: str) -> list[ShapeRecord]:
+    f = ShapeFile(path, category=category, load_meshes=False)
+    return [f[i] for i in tqdm(range(len(f)), desc=f"loading {path.name}", leave=False, disable=_dist_info()[0] != 0)]
+
+
+@torch.no_grad()
+def validate(net: nn.Module, records: list[ShapeRecord], cfg: TrainConfig) -> dict:
+    """FPC (N=100, C_F=20; fewer steps than evaluation, for speed) on a few validation shapes."""
+    was_training = net.training
+    net.eval()
+    totals = MetricTotals()
+    gen = torch.Generator().manual_seed(cfg.seed)
+    sampler = SamplerConfig(steps=100, final_corrector_steps=20, snr=default_snr(cfg.category))
+    for rec in records:
+        batch = collate([rec])
+        if isinstance(net, ScoreNet):
+            pred7 = pose6_to_pose7(assemble(net, batch, sampler, cfg.val_samples, gen)[0])
+        else:
+            pred7 = net.predict(batch.part_pcs, batch.instance, batch.valid)
+        totals.add(assembly_metrics(batch.part_pcs[0], pred7, batch.poses7[0], batch.geo_part_ids[0],
+                                    batch.contact_points[0], batch.valid[0], with_diversity=False))
+    net.train(was_training)
+    s = totals.summary()
+    return {k: s[k] for k in ("scd", "pa", "ca")}
+
+
+def build_network(cfg: TrainConfig) -> nn.Module:
+    return ScoreNet(cfg.score_net, cfg.sde) if cfg.model == "score" else BGlobal(cfg.bglobal_net)
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Run (or resume) training; returns the path of the exported safetensors checkpoint."""
+    rank, world = _dist_info()
+    device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0))) if torch.cuda.is_available() else torch.device("cpu")
+    if world > 1:
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    out = cfg.out_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    records = load_records(cfg.data_path(), cfg.category)
+    val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED))
+
+    net = build_network(cfg).to(device)
+    ema = build_network(cfg).to(device)
+    ema.load_state_dict(net.state_dict())
+    ema.eval()
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    step, elapsed = 0, 0.0
+    last = out / "last.pt"
+    if cfg.resume and last.exists():
+        # weights_only=True: the resume state is tensors and numbers only, loaded without unpickling code.
+        state = torch.load(last, map_location=device, weights_only=True)
+        net.load_state_dict(state["net"])
+        ema.load_state_dict(state["ema"])
+        opt.load_state_dict(state["opt"])
+        step, elapsed = int(state["step"]), float(state["elapsed"])
+        if rank == 0:
+            print(f"resumed {last} at step {step}")
+    loss_module = _LossModule(net, cfg)
+    if world > 1:
+        loss_module = nn.parallel.DistributedDataParallel(loss_module)
+    # Each process draws its own batches: seed by (seed, rank, step) so a resume continues the stream.
+    gen = torch.Generator()
+    log_path = out / "log.jsonl"
+    n_points = cfg.score_net.encoder_points if cfg.model == "score" else cfg.bglobal_net.encoder_points
+    bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.model} {cfg.category}", disable=rank != 0)
+    t_start = time.time() - elapsed
+    val_metrics: dict = {}
+    stop = False
+    while step < cfg.steps and not stop:
+        gen.manual_seed(hash((cfg.seed, rank, step)) % (2**63))
+        idx = torch.randint(len(records), (cfg.optim.batch_size,), generator=gen).tolist()
+        batch = collate([records[i] for i in idx], shuffle=True, generator=gen)
+        keep = torch.randperm(batch.part_pcs.shape[2], generator=gen)[:n_points]
+        batch.part_pcs = batch.part_pcs[:, :, keep]
+        batch = batch.to(device)
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step, cfg.optim, cfg.steps)
+        loss = loss_module(batch, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gnorm = nn.utils.clip_grad_norm_(net.parameters(), cfg.optim.grad_clip)
+        opt.step()
+        with torch.no_grad():
+            d = min(cfg.optim.ema_decay, (1 + step) / (10 + step))  # warm-up of the EMA
+            for pe, p in zip(ema.parameters(), net.parameters()):
+                pe.lerp_(p, 1 - d)
+            for be, b in zip(ema.buffers(), net.buffers()):
+                be.copy_(b)
+        step += 1
+        elapsed = time.time() - t_start
+        if cfg.time_budget_min is not None and elapsed > 60 * cfg.time_budget_min:
+            stop = True
+        if rank == 0:
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss.item():.3f}", lr=f"{lr_at(step, cfg.optim, cfg.steps):.1e}")
+            rec = {"step": step, "loss": round(loss.item(), 5), "grad_norm": round(float(gnorm), 4),
+                   "lr": lr_at(step - 1, cfg.optim, cfg.steps), "elapsed_s": round(elapsed, 1)}
+            if step % cfg.val_every == 0 or step == cfg.steps or stop:
+                val_metrics = validate(ema, val_records, cfg)
+                rec["val"] = val_metrics
+                tqdm.write(f"step {step}: val {val_metrics}")
+            with open(log_path, "a") as f:
+                f.write(json.dumps(rec) + "\n")
+            if step % cfg.save_every == 0 or step == cfg.steps or stop:
+                torch.save({"net": net.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
+                            "step": step, "elapsed": elapsed}, out / "last.pt.partial")
+                os.replace(out / "last.pt.partial", last)
+    bar.close()
+    suffix = "" if cfg.model == "score" else f"_{cfg.model}"
+    export = out / f"{cfg.category}{suffix}.safetensors"
+    if rank == 0:
+        save_checkpoint(export, ema.cpu(), {
+            "category": cfg.category,
+            "data": {"path": str(cfg.data_path()), "shapes": len(records),
+                     "provenance": _jsonable(ShapeFile(cfg.data_path()).attrs)},
+            "training": {"steps": step, "wall_time_s": round(elapsed, 1), "world_size": world,
+                         "device": device.type, "config": _jsonable(asdict(cfg))},
+            "validation": val_metrics,
+        })
+        print(f"saved {export}")
+    if world > 1:
+        torch.distributed.destroy_process_group()
+    return export
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x if isinstance(x, (int, float, str, bool, type(None))) else str(x)

@@ -1,0 +1,277 @@
+"""Metrics on a small synthetic chair whose answers are known: seat, four identical legs, back."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+import torch
+
+from scorepa_viz.geometry import apply_pose7, quaternion_to_matrix
+from scorepa_viz.metrics import (
+    AssemblyMetrics,
+    MetricTotals,
+    assembly_metrics,
+    chamfer,
+    qds_wqds,
+)
+
+SEAT, LEGS, BACK = 0, (1, 2, 3, 4), 5
+N_POINTS = 64
+N_ORDERED_CONTACTS = 10  # seat-leg x 4 and seat-back, each counted in both directions
+
+
+@dataclass
+class Chair:
+    part_pcs: torch.Tensor  # (P, N, 3) canonical points
+    gt_pose7: torch.Tensor  # (P, 7)
+    geo_part_ids: torch.Tensor  # (P,)
+    contact_points: torch.Tensor  # (P, P, 4)
+    valid: torch.Tensor  # (P,) bool
+
+
+def _box(gen: torch.Generator, size: tuple[float, float, float]) -> torch.Tensor:
+    """N_POINTS uniform points in an origin-centred box of the given extent -> (N, 3)."""
+    return (torch.rand(N_POINTS, 3, generator=gen) - 0.5) * torch.tensor(size)
+
+
+def _random_quaternion(gen: torch.Generator, n: int) -> torch.Tensor:
+    q = torch.randn(n, 4, generator=gen)
+    return q / q.norm(dim=-1, keepdim=True)
+
+
+def make_chair(seed: int = 0) -> Chair:
+    """A chair whose canonical part frames are randomly rotated away from the world frame."""
+    gen = torch.Generator().manual_seed(seed)
+    leg = _box(gen, (0.05, 0.4, 0.05))
+    part_pcs = torch.stack([_box(gen, (0.5, 0.05, 0.5)), leg, leg, leg, leg, _box(gen, (0.5, 0.5, 0.05))])
+    centres = torch.tensor(
+        [[0.0, 0.425, 0.0], [0.2, 0.2, 0.2], [-0.2, 0.2, 0.2], [0.2, 0.2, -0.2], [-0.2, 0.2, -0.2], [0.0, 0.7, -0.225]]
+    )
+    gt_pose7 = torch.cat([centres, _random_quaternion(gen, 6)], -1)
+    # World contact points: the top of each leg, and the seat's back edge.
+    touching = {(SEAT, leg_i): centres[leg_i] + torch.tensor([0.0, 0.2, 0.0]) for leg_i in LEGS}
+    touching[(SEAT, BACK)] = torch.tensor([0.0, 0.45, -0.225])
+    rot = quaternion_to_matrix(gt_pose7[:, 3:])
+    contact_points = torch.zeros(6, 6, 4)
+    for (i, j), world in touching.items():
+        for a, b in ((i, j), (j, i)):
+            contact_points[a, b, 0] = 1.0
+            contact_points[a, b, 1:] = rot[a].T @ (world - gt_pose7[a, :3])  # into part a's frame
+    return Chair(part_pcs, gt_pose7, torch.tensor([0, 1, 1, 1, 1, 2]), contact_points, torch.ones(6, dtype=torch.bool))
+
+
+def score(chair: Chair, pred_pose7: torch.Tensor, **kwargs) -> AssemblyMetrics:
+    return assembly_metrics(
+        chair.part_pcs, pred_pose7, chair.gt_pose7, chair.geo_part_ids, chair.contact_points, chair.valid, **kwargs
+    )
+
+
+def totals_of(*metrics: AssemblyMetrics) -> dict[str, float]:
+    totals = MetricTotals()
+    for m in metrics:
+        totals.add(m)
+    return totals.summary()
+
+
+def shifted(pose7: torch.Tensor, shift: tuple[float, float, float]) -> torch.Tensor:
+    """The whole assembly (P, 7) translated as one: every contact stays intact.
+
+    A pure translation also keeps the equivalent-part matching to the ground truth the identity; a
+    large rotation of the whole shape could re-pair the legs and break their contacts after matching.
+    """
+    return torch.cat([pose7[:, :3] + torch.tensor(shift), pose7[:, 3:]], -1)
+
+
+def scattered(chair: Chair, seed: int) -> torch.Tensor:
+    """Every part thrown somewhere else (P, 7): nothing correct, no contact kept."""
+    gen = torch.Generator().manual_seed(seed)
+    pose = chair.gt_pose7.clone()
+    pose[:, :3] += 3.0 * torch.randn(6, 3, generator=gen)
+    return pose
+
+
+# ---------------------------------------------------------------- chamfer
+
+
+def test_chamfer_of_two_single_points_is_twice_their_squared_distance():
+    a = torch.tensor([[0.0, 0.0, 0.0]])
+    b = torch.tensor([[0.3, 0.0, 0.4]])  # distance 0.5
+    assert chamfer(a, b).item() == pytest.approx(2 * 0.25, rel=1e-6)
+
+
+def test_chamfer_stays_exact_far_from_the_origin_in_float32():
+    a = torch.tensor([[1000.0, 1000.0, 1000.0], [1000.1, 1000.0, 1000.0]])
+    b = a + torch.tensor([0.0, 0.01, 0.0])
+    assert chamfer(a, b).item() == pytest.approx(2 * 1e-4, rel=1e-2)
+
+
+def test_chamfer_matches_brute_force_and_is_symmetric():
+    gen = torch.Generator().manual_seed(1)
+    a, b = torch.randn(2, 50, 3, generator=gen), torch.randn(2, 37, 3, generator=gen)
+    d = ((a[:, :, None].double() - b[:, None].double()) ** 2).sum(-1)
+    expected = d.amin(-1).mean(-1) + d.amin(-2).mean(-1)
+    torch.testing.assert_close(chamfer(a, b).double(), expected, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(chamfer(a, b), chamfer(b, a))
+
+
+def test_chunked_chamfer_equals_unchunked():
+    gen = torch.Generator().manual_seed(2)
+    a, b = torch.randn(3, 101, 3, generator=gen), torch.randn(3, 64, 3, generator=gen)
+    whole = chamfer(a, b, chunk=101)
+    for chunk in (1, 7, 50):
+        torch.testing.assert_close(chamfer(a, b, chunk=chunk), whole)
+    torch.testing.assert_close(chamfer(a, b), whole)
+
+
+def test_masked_chamfer_equals_chamfer_of_the_real_points():
+    gen = torch.Generator().manual_seed(3)
+    a, b = torch.randn(40, 3, generator=gen), torch.randn(30, 3, generator=gen)
+    a_mask, b_mask = torch.rand(40, generator=gen) > 0.3, torch.rand(30, generator=gen) > 0.3
+    a_garbage = torch.where(a_mask[:, None], a, torch.full_like(a, float("nan")))
+    b_garbage = torch.where(b_mask[:, None], b, torch.full_like(b, 1e6))
+    torch.testing.assert_close(
+        chamfer(a_garbage, b_garbage, a_mask, b_mask, chunk=9), chamfer(a[a_mask], b[b_mask]), rtol=1e-5, atol=1e-6
+    )
+
+
+# ---------------------------------------------------------------- quality of one shape
+
+
+def test_ground_truth_scores_perfectly():
+    chair = make_chair()
+    m = score(chair, chair.gt_pose7[None])  # K = 1
+    assert m.scd.shape == (1,) and m.scd.dtype == torch.float32
+    assert m.scd.item() == pytest.approx(0.0, abs=1e-6)
+    assert m.part_correct.all()
+    assert (m.n_parts, m.n_contacts) == (6, N_ORDERED_CONTACTS)
+    assert m.contact_correct.tolist() == [N_ORDERED_CONTACTS]
+    summary = totals_of(m)
+    assert summary["pa"] == 100.0 and summary["ca"] == 100.0
+
+
+def test_swapped_identical_legs_still_score_perfectly():
+    chair = make_chair()
+    pred = chair.gt_pose7.clone()
+    pred[[1, 2]] = pred[[2, 1]]
+    pred[[3, 4]] = pred[[4, 3]]
+    m = score(chair, pred[None])
+    torch.testing.assert_close(m.matched_pose7[0], chair.gt_pose7)
+    assert m.part_correct.all()
+    assert m.contact_correct.item() == N_ORDERED_CONTACTS
+    assert m.scd.item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_part_moved_far_away_fails_it_and_its_contacts_only():
+    chair = make_chair()
+    pred = chair.gt_pose7.clone()
+    pred[BACK, :3] += torch.tensor([10.0, 0.0, 0.0])
+    m = score(chair, pred[None])
+    assert m.part_correct[0].tolist() == [True, True, True, True, True, False]
+    assert m.contact_correct.item() == N_ORDERED_CONTACTS - 2  # back-seat, both directions
+    assert m.scd.item() > 1.0
+
+
+def test_padded_parts_with_garbage_poses_change_nothing():
+    chair = make_chair()
+    gen = torch.Generator().manual_seed(4)
+    pred = chair.gt_pose7 + 0.04 * torch.randn(3, 6, 7, generator=gen)  # K = 3, some parts fail
+    plain = score(chair, pred)
+
+    pad = 3
+    contact_points = torch.zeros(6 + pad, 6 + pad, 4)
+    contact_points[:6, :6] = chair.contact_points
+    contact_points[6:, :, 0] = 1.0  # padding claims contacts with everything
+    contact_points[:, 6:, 0] = 1.0
+    padded = Chair(
+        part_pcs=torch.cat([chair.part_pcs, 5.0 * torch.randn(pad, N_POINTS, 3, generator=gen)]),
+        gt_pose7=torch.cat([chair.gt_pose7, torch.randn(pad, 7, generator=gen)]),
+        geo_part_ids=torch.cat([chair.geo_part_ids, torch.ones(pad, dtype=torch.long)]),  # "legs"
+        contact_points=contact_points,
+        valid=torch.cat([chair.valid, torch.zeros(pad, dtype=torch.bool)]),
+    )
+    garbage = 100.0 * torch.randn(3, pad, 7, generator=gen)
+    garbage[0, 0, 3:] = 0.0  # a zero quaternion: nan rotation
+    garbage[:, 1] = padded.gt_pose7[7]  # a padded part "placed correctly" must still not count
+    m = score(padded, torch.cat([pred, garbage], 1))
+
+    torch.testing.assert_close(m.scd, plain.scd)
+    torch.testing.assert_close(m.scd_between, plain.scd_between)
+    assert torch.equal(m.part_correct[:, :6], plain.part_correct) and not m.part_correct[:, 6:].any()
+    assert torch.equal(m.contact_correct, plain.contact_correct)
+    assert (m.n_parts, m.n_contacts) == (plain.n_parts, plain.n_contacts)
+    torch.testing.assert_close(m.matched_pose7[:, :6], plain.matched_pose7)
+    assert totals_of(m) == pytest.approx(totals_of(plain))
+
+
+# ---------------------------------------------------------------- minimum matching and totals
+
+
+def test_minimum_matching_picks_the_best_of_k_samples():
+    chair = make_chair()
+    m = score(chair, torch.stack([scattered(chair, seed=5), chair.gt_pose7]))
+    assert m.part_correct[0].sum() < m.n_parts and m.contact_correct[0] < m.n_contacts  # sample 0 is bad
+    summary = totals_of(m)
+    assert summary["scd"] == pytest.approx(0.0, abs=1e-6)
+    assert summary["pa"] == 100.0 and summary["ca"] == 100.0
+
+
+def test_totals_pool_parts_over_shapes_rather_than_average_ratios():
+    chair = make_chair()
+    perfect = score(chair, chair.gt_pose7[None])
+    pred = chair.gt_pose7.clone()
+    pred[SEAT, :3] += 10.0
+    pred[BACK, :3] -= 10.0
+    half = score(chair, pred[None])  # 4 of 6 parts, 0 of 10 contacts
+    summary = totals_of(perfect, half)
+    assert summary["pa"] == pytest.approx(100.0 * (6 + 4) / 12)
+    assert summary["ca"] == pytest.approx(100.0 * 10 / 20)
+    assert summary["n_shapes"] == 2
+
+
+# ---------------------------------------------------------------- diversity
+
+
+def test_qds_and_wqds_are_zero_for_identical_samples():
+    chair = make_chair()
+    summary = totals_of(score(chair, chair.gt_pose7.expand(3, 6, 7)))
+    assert summary["qds"] == pytest.approx(0.0, abs=1e-6)
+    assert summary["wqds"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_qds_and_wqds_are_positive_for_two_different_well_connected_samples():
+    chair = make_chair()
+    m = score(chair, torch.stack([chair.gt_pose7, shifted(chair.gt_pose7, (0.5, 0.0, 0.0))]))
+    assert m.contact_correct.tolist() == [N_ORDERED_CONTACTS] * 2  # both fully connected
+    d01 = m.scd_between[0, 1].item()
+    assert d01 > 0.01
+    summary = totals_of(m)
+    assert summary["qds"] == pytest.approx(2 * d01 / 4, rel=1e-5)
+    assert summary["wqds"] == pytest.approx(2 * d01 / 4, rel=1e-5)
+
+
+def test_qds_ignores_a_sample_with_low_connectivity():
+    chair = make_chair()
+    good = [chair.gt_pose7, shifted(chair.gt_pose7, (0.0, 0.0, 0.5))]
+    m = score(chair, torch.stack(good + [scattered(chair, seed=8)]))
+    assert m.ca[2] <= 0.5
+    d = m.scd_between
+    assert d[2, :2].min() > 0  # the bad sample is far from the others, yet it adds nothing
+    assert totals_of(m)["qds"] == pytest.approx(2 * d[0, 1].item() / 9, rel=1e-5)
+
+
+def test_qds_wqds_on_a_hand_example():
+    d = torch.tensor([[0.0, 1.0, 2.0], [1.0, 0.0, 3.0], [2.0, 3.0, 0.0]])
+    ca = torch.tensor([1.0, 0.8, 0.5])  # the last one is not above tau = 0.5
+    qds, wqds = qds_wqds(d, ca, tau=0.5)
+    assert qds.item() == pytest.approx(2 * 1.0 / 9)
+    assert wqds.item() == pytest.approx(2 * (1.0 * 0.8 + 2.0 * 0.5 + 3.0 * 0.8 * 0.5) / 9)
+
+
+def test_contact_points_of_the_fixture_meet_under_ground_truth():
+    # Guards the fixture itself: the two sides of every contact land on one world point.
+    chair = make_chair()
+    i, j = torch.nonzero(chair.contact_points[..., 0], as_tuple=True)
+    on_i = apply_pose7(chair.gt_pose7[i], chair.contact_points[i, j, 1:][:, None])[:, 0]
+    on_j = apply_pose7(chair.gt_pose7[j], chair.contact_points[j, i, 1:][:, None])[:, 0]
+    torch.testing.assert_close(on_i, on_j, atol=1e-5, rtol=0)

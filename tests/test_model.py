@@ -1,0 +1,125 @@
+"""The score network: equivariance over parts, padding invariance, the per-node EdgeConv, the loss."""
+
+import torch
+
+from scorepa_viz.loss import dsm_loss
+from scorepa_viz.model import EdgeConv, ModelConfig, ScoreNet
+
+SMALL = ModelConfig(feat_len=32, pointnet_channels=(16, 32), encoder_points=64)
+
+
+def make_inputs(B=2, P=5, N=64, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    pcs = torch.randn(B, P, N, 3, generator=gen)
+    instance = torch.zeros(B, P, 20)
+    instance[..., 0] = 1
+    poses = torch.randn(B, P, 6, generator=gen)
+    t = torch.rand(B, generator=gen) * 0.9 + 0.05
+    return pcs, instance, poses, t
+
+
+def small_model(seed=0):
+    torch.manual_seed(seed)
+    return ScoreNet(SMALL).eval()
+
+
+def test_output_is_permutation_equivariant_over_parts():
+    model = small_model()
+    pcs, inst, poses, t = make_inputs()
+    valid = torch.ones(2, 5, dtype=torch.bool)
+    perm = torch.tensor([3, 0, 4, 1, 2])
+    with torch.no_grad():
+        out = model(poses, t, pcs, inst, valid)
+        out_p = model(poses[:, perm], t, pcs[:, perm], inst[:, perm], valid)
+    assert torch.allclose(out[:, perm], out_p, atol=1e-5)
+
+
+def test_padding_never_changes_a_real_part():
+    model = small_model()
+    pcs, inst, poses, t = make_inputs(B=1, P=4)
+    valid = torch.ones(1, 4, dtype=torch.bool)
+    pad = 3
+    pcs_p = torch.cat([pcs, torch.randn(1, pad, pcs.shape[2], 3) * 50], 1)
+    inst_p = torch.cat([inst, torch.rand(1, pad, 20)], 1)
+    poses_p = torch.cat([poses, torch.randn(1, pad, 6) * 100], 1)
+    valid_p = torch.cat([valid, torch.zeros(1, pad, dtype=torch.bool)], 1)
+    with torch.no_grad():
+        out = model(poses, t, pcs, inst, valid)
+        out_p = model(poses_p, t, pcs_p, inst_p, valid_p)
+    assert torch.allclose(out, out_p[:, :4], atol=1e-5)
+    assert torch.all(out_p[:, 4:] == 0)
+
+
+def test_padding_never_changes_a_real_part_in_training_mode():
+    """BatchNorm sees only real parts, so batch statistics don't depend on padding either."""
+    model = small_model().train()
+    pcs, inst, poses, t = make_inputs(B=1, P=4)
+    valid = torch.ones(1, 4, dtype=torch.bool)
+    pcs_p = torch.cat([pcs, torch.randn(1, 2, pcs.shape[2], 3) * 50], 1)
+    valid_p = torch.cat([valid, torch.zeros(1, 2, dtype=torch.bool)], 1)
+    f = model.encode_parts(pcs, valid)
+    f_p = model.encode_parts(pcs_p, valid_p)
+    assert torch.allclose(f, f_p[:, :4], atol=1e-5)
+
+
+def test_per_node_edgeconv_equals_the_per_edge_reference():
+    torch.manual_seed(1)
+    conv = EdgeConv(in_dim=12, hidden=16, out_dim=8)
+    x = torch.randn(3, 6, 12)
+    valid = torch.tensor([[1, 1, 1, 1, 1, 1], [1, 1, 1, 0, 0, 0], [1, 0, 0, 0, 0, 0]], dtype=torch.bool)
+    assert torch.allclose(conv(x, valid), conv.forward_reference(x, valid), atol=1e-5)
+
+
+def test_score_equals_reference_with_cached_condition():
+    model = small_model()
+    pcs, inst, poses, t = make_inputs(B=3, P=6)
+    valid = torch.ones(3, 6, dtype=torch.bool)
+    valid[1, 4:] = False
+    with torch.no_grad():
+        cond = model.condition(pcs, inst, valid)
+        fast = model.score(poses, t, cond)
+        ref = model.score_reference(poses, t, cond)
+    assert torch.allclose(fast, ref, atol=1e-5, rtol=1e-4)
+
+
+def test_condition_repeat_gives_k_identical_copies_per_shape():
+    model = small_model()
+    pcs, inst, poses, t = make_inputs(B=2, P=3)
+    valid = torch.ones(2, 3, dtype=torch.bool)
+    with torch.no_grad():
+        cond = model.condition(pcs, inst, valid).repeat(4)
+        out = model.score(poses.repeat_interleave(4, 0), t.repeat_interleave(4), cond)
+    assert out.shape == (8, 3, 6)
+    assert torch.allclose(out[0], out[3]) and torch.allclose(out[4], out[7])
+
+
+def test_output_scales_as_one_over_sigma_t():
+    """The last layer is divided by sigma_t: zeroing time features isolates the 1 / sigma_t factor."""
+    model = small_model()
+    for p in model.time_embed.parameters():
+        torch.nn.init.zeros_(p)
+    pcs, inst, poses, _ = make_inputs(B=1)
+    valid = torch.ones(1, 5, dtype=torch.bool)
+    with torch.no_grad():
+        a = model(poses, torch.tensor([0.3]), pcs, inst, valid)
+        b = model(poses, torch.tensor([0.8]), pcs, inst, valid)
+    ratio = model.sde.marginal_std(torch.tensor(0.8)) / model.sde.marginal_std(torch.tensor(0.3))
+    assert torch.allclose(a, b * ratio, rtol=1e-4, atol=1e-6)
+
+
+def test_dsm_loss_ignores_padding_and_trains_down():
+    torch.manual_seed(0)
+    model = ScoreNet(SMALL).train()
+    pcs, inst, poses, _ = make_inputs(B=4, P=4)
+    valid = torch.ones(4, 4, dtype=torch.bool)
+    valid[2:, 3] = False
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for step in range(60):
+        cond = model.condition(pcs, inst, valid)
+        loss = dsm_loss(model, cond, poses, noise_levels=4, generator=torch.Generator().manual_seed(step % 4))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert sum(losses[-10:]) / 10 < 0.8 * sum(losses[:10]) / 10
