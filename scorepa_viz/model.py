@@ -130,6 +130,12 @@ class Condition:
     valid: torch.Tensor
     cond_terms: list[tuple[torch.Tensor, torch.Tensor]]
 
+    def subset(self, rows: torch.Tensor, max_parts: int) -> "Condition":
+        """Shapes `rows` only, cut to their first max_parts slots (padding beyond them dropped)."""
+        sel = lambda x: x[rows, :max_parts]  # noqa: E731
+        return Condition(sel(self.part_feat), sel(self.instance), sel(self.valid),
+                         [(sel(c), sel(n)) for c, n in self.cond_terms])
+
     def repeat(self, k: int) -> "Condition":
         """Repeat each shape k times along the batch: (B, ...) -> (B * k, ...), shape-major."""
         rep = lambda x: x.repeat_interleave(k, dim=0)  # noqa: E731

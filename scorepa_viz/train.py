@@ -32,9 +32,9 @@ from .model import ModelConfig, ScoreNet
 from .samplers import SamplerConfig, default_snr
 from .sde import VESDE
 
-# The CPU recipe: a narrower PointNet on 256 points per part; the paper's sizes are ModelConfig().
-CPU_MODEL = ModelConfig(feat_len=128, pointnet_channels=(64, 64, 128, 256), encoder_points=256)
-CPU_BGLOBAL = BGlobalConfig(feat_len=128, pointnet_channels=(64, 64, 128, 256), encoder_points=256)
+# The CPU recipe: a narrower PointNet on 128 points per part; the paper's sizes are ModelConfig().
+CPU_MODEL = ModelConfig(feat_len=128, pointnet_channels=(64, 128, 256), encoder_points=128)
+CPU_BGLOBAL = BGlobalConfig(feat_len=128, pointnet_channels=(64, 128, 256), encoder_points=128)
 VAL_SEED = 777  # validation shapes are generated in memory from their own seed
 
 
@@ -48,6 +48,7 @@ class OptimConfig:
     ema_decay: float = 0.999  # Song et al.'s EMA; the shipped weights are the EMA
     batch_size: int = 32  # shapes per step (per process); the paper uses 16
     noise_levels: int = 8  # (t, noise) draws per shape per encoder pass
+    graph_chunk: int = 8  # shapes per graph pass, grouped by part count to cut padding
 
 
 @dataclass(frozen=True)
@@ -90,8 +91,19 @@ class _LossModule(nn.Module):
 
     def forward(self, batch: Batch, generator: torch.Generator) -> torch.Tensor:
         if isinstance(self.net, ScoreNet):
+            # One encoder pass for the whole batch (BatchNorm sees every part); the graph part runs
+            # on chunks of shapes with similar part counts, because its cost grows with P^2 of the
+            # padded batch. The sum over chunks is the same loss as one padded pass.
             cond = self.net.condition(batch.part_pcs, batch.instance, batch.valid)
-            return dsm_loss(self.net, cond, batch.poses6, self.cfg.optim.noise_levels, self.cfg.training_eps, generator)
+            counts = batch.valid.sum(1)
+            order = torch.argsort(counts)
+            total = batch.poses6.new_zeros(())
+            for rows in order.split(self.cfg.optim.graph_chunk):
+                p = int(counts[rows].max())
+                loss = dsm_loss(self.net, cond.subset(rows, p), batch.poses6[rows, :p],
+                                self.cfg.optim.noise_levels, self.cfg.training_eps, generator)
+                total = total + loss * len(rows)
+            return total / len(order)
         pred = self.net.predict(batch.part_pcs, batch.instance, batch.valid)
         return bglobal_loss(pred, batch.poses7, batch.part_pcs, batch.valid, batch.geo_part_ids)
 
