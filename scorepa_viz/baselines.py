@@ -54,7 +54,9 @@ class BGlobal(nn.Module):
         out = self.head(x)
         quat = out[..., 3:] + torch.tensor([1.0, 0.0, 0.0, 0.0])  # start near identity
         quat = quat / quat.norm(dim=-1, keepdim=True).clamp_min(1e-8)
-        return torch.cat([out[..., :3], quat], dim=-1) * valid[..., None]
+        pose = torch.cat([out[..., :3], quat], dim=-1)
+        identity = torch.tensor([0.0, 0, 0, 1, 0, 0, 0])  # padding gets the identity pose, finite everywhere
+        return torch.where(valid[..., None], pose, identity)
 
     forward = predict
 

@@ -13,6 +13,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import torch
 from torch import nn
@@ -53,12 +54,13 @@ class OptimConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    category: str = "chair"
-    model: str = "score"  # "score" (Score-PA) or "bglobal" (the B-Global baseline)
+    category: Literal["chair", "table", "lamp"] = "chair"
+    model: Literal["score", "bglobal"] = "score"  # Score-PA, or the B-Global baseline
     data: str | None = None  # HDF5 training split; default data/generated/<category>_train.h5
     out: str | None = None  # run directory; default runs/<category> (runs/<category>_bglobal)
-    steps: int = 4000
+    steps: int = 4000  # optimiser steps (batches of optim.batch_size shapes)
     time_budget_min: float | None = None  # stop early (and save) after this wall time
+    stop_at: int | None = None  # pause at this step (saving last.pt, not exporting); --resume goes on
     seed: int = 0
     val_every: int = 500
     val_shapes: int = 8
@@ -108,11 +110,15 @@ class _LossModule(nn.Module):
         return bglobal_loss(pred, batch.poses7, batch.part_pcs, batch.valid, batch.geo_part_ids)
 
 
-def lr_at(step: int, cfg: OptimConfig, total: int) -> float:
-    """Linear warm-up then cosine decay to min_lr."""
+def lr_at(step: int, cfg: OptimConfig, total: int, time_frac: float = 0.0) -> float:
+    """Linear warm-up then cosine decay to min_lr.
+
+    time_frac: the fraction of a wall-time budget used; the decay follows whichever of steps and
+    time is further along, so a run cut short by its budget still ends annealed.
+    """
     if step < cfg.warmup_steps:
         return cfg.lr * (step + 1) / cfg.warmup_steps
-    frac = min(1.0, (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps))
+    frac = min(1.0, max(time_frac, (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)))
     return cfg.min_lr + 0.5 * (cfg.lr - cfg.min_lr) * (1 + math.cos(math.pi * frac))
 
 
@@ -198,8 +204,10 @@ def train(cfg: TrainConfig) -> Path:
         keep = torch.randperm(batch.part_pcs.shape[2], generator=gen)[:n_points]
         batch.part_pcs = batch.part_pcs[:, :, keep]
         batch = batch.to(device)
+        time_frac = (time.time() - t_start) / (60 * cfg.time_budget_min) if cfg.time_budget_min else 0.0
+        lr = lr_at(step, cfg.optim, cfg.steps, time_frac)
         for g in opt.param_groups:
-            g["lr"] = lr_at(step, cfg.optim, cfg.steps)
+            g["lr"] = lr
         loss = loss_module(batch, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -215,21 +223,28 @@ def train(cfg: TrainConfig) -> Path:
         elapsed = time.time() - t_start
         if cfg.time_budget_min is not None and elapsed > 60 * cfg.time_budget_min:
             stop = True
+        paused = cfg.stop_at is not None and step >= cfg.stop_at and step < cfg.steps
         if rank == 0:
             bar.update(1)
-            bar.set_postfix(loss=f"{loss.item():.3f}", lr=f"{lr_at(step, cfg.optim, cfg.steps):.1e}")
+            bar.set_postfix(loss=f"{loss.item():.3f}", lr=f"{lr:.1e}")
             rec = {"step": step, "loss": round(loss.item(), 5), "grad_norm": round(float(gnorm), 4),
-                   "lr": lr_at(step - 1, cfg.optim, cfg.steps), "elapsed_s": round(elapsed, 1)}
-            if step % cfg.val_every == 0 or step == cfg.steps or stop:
+                   "lr": lr, "elapsed_s": round(elapsed, 1)}
+            if (step % cfg.val_every == 0 or step == cfg.steps or stop) and not paused:
                 val_metrics = validate(ema, val_records, cfg)
                 rec["val"] = val_metrics
                 tqdm.write(f"step {step}: val {val_metrics}")
             with open(log_path, "a") as f:
                 f.write(json.dumps(rec) + "\n")
-            if step % cfg.save_every == 0 or step == cfg.steps or stop:
+            if step % cfg.save_every == 0 or step == cfg.steps or stop or paused:
                 torch.save({"net": net.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
                             "step": step, "elapsed": elapsed}, out / "last.pt.partial")
                 os.replace(out / "last.pt.partial", last)
+        if paused:
+            bar.close()
+            print(f"paused at step {step}; continue with --resume")
+            if world > 1:
+                torch.distributed.destroy_process_group()
+            return last
     bar.close()
     suffix = "" if cfg.model == "score" else f"_{cfg.model}"
     export = out / f"{cfg.category}{suffix}.safetensors"

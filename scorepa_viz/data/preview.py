@@ -53,9 +53,11 @@ def render_grid(records: list[ShapeRecord], out: str | Path, cols: int = 4, size
             pts = assembled_points(rec.part_pcs, rec.part_poses)
             for p, c in zip(pts, colors):
                 ax.scatter(p[:, 0], p[:, 2], p[:, 1], s=0.5, color=c)
-        ax.set_xlim(-0.6, 0.6)
-        ax.set_ylim(-0.6, 0.6)
-        ax.set_zlim(-0.6, 0.6)
+        world = assembled_points(rec.part_pcs, rec.part_poses).reshape(-1, 3)
+        centre, half = (world.max(0) + world.min(0)) / 2, (world.max(0) - world.min(0)).max() / 2 * 1.05
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[2] - half, centre[2] + half)
+        ax.set_zlim(centre[1] - half, centre[1] + half)
         ax.view_init(elev=18, azim=-60)
         ax.set_box_aspect((1, 1, 1))
         ax.set_axis_off()

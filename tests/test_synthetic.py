@@ -1,0 +1,130 @@
+"""Tests for the procedural furniture generator."""
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from scorepa_viz.data.synthetic import CATEGORIES, RawShape, families, generate_raw_shape
+
+FAMILIES = [(c, f) for c in CATEGORIES for f in families(c)]
+SEEDS = (0, 1, 2)
+
+
+def _assembled(part) -> np.ndarray:
+    t = part.transform
+    return part.template.vertices @ t[:3, :3].T + t[:3, 3]
+
+
+def _shape_size(shape: RawShape) -> float:
+    v = np.vstack([_assembled(p) for p in shape.parts])
+    return float(np.linalg.norm(v.max(0) - v.min(0)))
+
+
+def _surface_points(part, spacing: float, seed: int) -> np.ndarray:
+    """Vertices plus area-proportional surface samples of one assembled part."""
+    mesh = part.template.copy()
+    mesh.apply_transform(part.transform)
+    count = int(np.clip(mesh.area / spacing**2, 64, 20000))
+    samples, _ = trimesh.sample.sample_surface(mesh, count, seed=seed)
+    return np.vstack([mesh.vertices, samples])
+
+
+def _contact_components(shape: RawShape, rel_threshold: float = 0.01) -> int:
+    """Number of connected groups of parts, two parts touching when their surfaces come closer
+    than rel_threshold * shape size."""
+    threshold = rel_threshold * _shape_size(shape)
+    points = [_surface_points(p, threshold / 2, seed=i) for i, p in enumerate(shape.parts)]
+    lo = [p.min(0) - threshold for p in points]
+    hi = [p.max(0) + threshold for p in points]
+    trees = [cKDTree(p) for p in points]
+    parent = list(range(len(points)))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i in range(len(points)):
+        for j in range(i + 1, len(points)):
+            if np.any(lo[i] > hi[j]) or np.any(lo[j] > hi[i]):
+                continue
+            dist, _ = trees[j].query(points[i], distance_upper_bound=threshold)
+            if np.isfinite(dist).any():
+                parent[root(i)] = root(j)
+    return len({root(i) for i in range(len(points))})
+
+
+@pytest.mark.parametrize("category,family", FAMILIES)
+def test_part_counts_labels_and_sizes(category, family):
+    for seed in SEEDS:
+        shape = generate_raw_shape(category, np.random.default_rng(seed), family)
+        assert (shape.category, shape.family) == (category, family)
+        assert 2 <= len(shape.parts) <= 20
+        for part in shape.parts:
+            assert part.label and isinstance(part.label, str)
+            assert part.transform.shape == (4, 4) and part.transform.dtype == np.float64
+            assert len(part.template.faces) < 600
+
+
+@pytest.mark.parametrize("category,family", FAMILIES)
+def test_copies_share_template_and_transforms_are_rigid(category, family):
+    for seed in SEEDS:
+        shape = generate_raw_shape(category, np.random.default_rng(seed), family)
+        by_key = {}
+        for part in shape.parts:
+            by_key.setdefault(part.template_key, []).append(part)
+            r = part.transform[:3, :3]
+            np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-9)
+            assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-9)
+            np.testing.assert_allclose(part.transform[3], [0, 0, 0, 1])
+        for parts in by_key.values():
+            assert all(p.template is parts[0].template for p in parts)
+        # Distinct keys mean distinct template objects.
+        assert len({id(ps[0].template) for ps in by_key.values()}) == len(by_key)
+
+
+def test_every_family_has_repeated_parts_somewhere():
+    for category, family in FAMILIES:
+        shapes = [generate_raw_shape(category, np.random.default_rng(s), family) for s in range(6)]
+        assert any(len({p.template_key for p in s.parts}) < len(s.parts) for s in shapes), family
+
+
+@pytest.mark.parametrize("category,family", FAMILIES)
+def test_deterministic(category, family):
+    a = generate_raw_shape(category, np.random.default_rng(7), family)
+    b = generate_raw_shape(category, np.random.default_rng(7), family)
+    assert [p.label for p in a.parts] == [p.label for p in b.parts]
+    assert [p.template_key for p in a.parts] == [p.template_key for p in b.parts]
+    for pa, pb in zip(a.parts, b.parts):
+        np.testing.assert_array_equal(pa.template.vertices, pb.template.vertices)
+        np.testing.assert_array_equal(pa.template.faces, pb.template.faces)
+        np.testing.assert_array_equal(pa.transform, pb.transform)
+
+
+def test_random_family_is_deterministic_and_valid():
+    for category in CATEGORIES:
+        a = generate_raw_shape(category, np.random.default_rng(3))
+        b = generate_raw_shape(category, np.random.default_rng(3))
+        assert a.family == b.family and a.family in families(category)
+        seen = {generate_raw_shape(category, np.random.default_rng(s)).family for s in range(40)}
+        assert len(seen) >= len(families(category)) - 1
+
+
+@pytest.mark.parametrize("category,family", FAMILIES)
+def test_stands_on_floor_and_parts_are_connected(category, family):
+    for seed in SEEDS[:2]:
+        shape = generate_raw_shape(category, np.random.default_rng(seed), family)
+        min_y = min(_assembled(p)[:, 1].min() for p in shape.parts)
+        assert abs(min_y) < 1e-9
+        assert _contact_components(shape) == 1, f"{family} seed {seed} has disconnected parts"
+
+
+def test_unknown_category_or_family_raises():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError):
+        generate_raw_shape("sofa", rng)
+    with pytest.raises(ValueError):
+        generate_raw_shape("chair", rng, family="pedestal")
+    with pytest.raises(ValueError):
+        families("sofa")

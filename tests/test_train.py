@@ -1,0 +1,128 @@
+"""Training: the loop runs, resumes exactly, exports a valid checkpoint, and runs under torchrun."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from scorepa_viz.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from scorepa_viz.data.generate import generate_records
+from scorepa_viz.data.h5format import write_shapes
+from scorepa_viz.model import ModelConfig, ScoreNet
+
+TINY = ["--score-net.feat-len", "16", "--score-net.pointnet-channels", "8", "16", "--score-net.encoder-points", "32",
+        "--bglobal-net.feat-len", "16", "--bglobal-net.pointnet-channels", "8", "16", "--bglobal-net.encoder-points", "32",
+        "--optim.batch-size", "4", "--optim.noise-levels", "2", "--optim.warmup-steps", "2",
+        "--val-shapes", "1", "--val-samples", "1", "--val-every", "1000", "--threads", "1"]
+
+
+@pytest.fixture(scope="module")
+def train_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "chair_train.h5"
+    write_shapes(path, generate_records("chair", 12, seed=1), category="chair", split="train")
+    return path
+
+
+def cli(*args, module=("-m", "scorepa_viz.cli")):
+    return subprocess.run([sys.executable, *module, *map(str, args)], capture_output=True, text=True, timeout=600)
+
+
+def test_training_logs_and_exports_a_loadable_checkpoint(train_file, tmp_path):
+    out = tmp_path / "run"
+    r = cli("train", "--category", "chair", "--data", train_file, "--out", out, "--steps", "4", *TINY)
+    assert r.returncode == 0, r.stderr[-2000:]
+    log = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in log] == [1, 2, 3, 4]
+    assert all(e["loss"] > 0 for e in log) and "val" in log[-1]
+    loaded = load_checkpoint(out / "chair.safetensors", category="chair", kind="score")
+    meta = loaded.meta
+    assert meta["training"]["steps"] == 4 and meta["model"]["feat_len"] == 16 and meta["sde"]["sigma"] == 25.0
+    assert meta["data"]["shapes"] == 12 and set(meta["validation"]) == {"scd", "pa", "ca"}
+
+
+def test_resume_continues_exactly_where_a_paused_run_stopped(train_file, tmp_path):
+    straight, paused = tmp_path / "a", tmp_path / "b"
+    assert cli("train", "--data", train_file, "--out", straight, "--steps", "6", *TINY).returncode == 0
+    r = cli("train", "--data", train_file, "--out", paused, "--steps", "6", "--stop-at", "3", *TINY)
+    assert r.returncode == 0 and "paused at step 3" in r.stdout
+    assert not (paused / "chair.safetensors").exists()
+    r = cli("train", "--data", train_file, "--out", paused, "--steps", "6", "--resume", *TINY)
+    assert r.returncode == 0 and "resumed" in r.stdout, r.stderr[-2000:]
+    a, b = load_file(straight / "chair.safetensors"), load_file(paused / "chair.safetensors")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=1e-6), k
+    steps = [json.loads(l)["step"] for l in (paused / "log.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3, 4, 5, 6]
+
+
+def test_bglobal_trains_and_exports(train_file, tmp_path):
+    out = tmp_path / "bg"
+    r = cli("train", "--model", "bglobal", "--data", train_file, "--out", out, "--steps", "3", *TINY)
+    assert r.returncode == 0, r.stderr[-2000:]
+    loaded = load_checkpoint(out / "chair_bglobal.safetensors", kind="bglobal")
+    batch_pred = loaded.model.predict(torch.randn(1, 3, 40, 3), torch.zeros(1, 3, 20), torch.ones(1, 3, dtype=torch.bool))
+    assert batch_pred.shape == (1, 3, 7)
+    assert torch.allclose(batch_pred[..., 3:].norm(dim=-1), torch.ones(1, 3), atol=1e-5)
+
+
+def test_torchrun_data_parallel_with_two_cpu_processes(train_file, tmp_path):
+    out = tmp_path / "ddp"
+    r = cli("--standalone", "--nproc_per_node", "2", "-m", "scorepa_viz.cli", "train", "--data", train_file,
+            "--out", out, "--steps", "3", *TINY, module=("-m", "torch.distributed.run"))
+    assert r.returncode == 0, r.stderr[-3000:]
+    meta = load_checkpoint(out / "chair.safetensors").meta
+    assert meta["training"]["world_size"] == 2
+    assert len((out / "log.jsonl").read_text().splitlines()) == 3  # only rank 0 logs
+
+
+def test_missing_training_data_is_a_clear_error(tmp_path):
+    r = cli("train", "--data", tmp_path / "none.h5", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "data generate" in r.stderr and "Traceback" not in r.stderr
+
+
+# -- checkpoint validation ------------------------------------------------------------------------
+def tiny_checkpoint(path, category="chair"):
+    model = ScoreNet(ModelConfig(feat_len=16, pointnet_channels=(8,), encoder_points=16))
+    save_checkpoint(path, model, {"category": category})
+    return model
+
+
+def test_checkpoint_round_trip_is_exact(tmp_path):
+    model = tiny_checkpoint(tmp_path / "c.safetensors")
+    loaded = load_checkpoint(tmp_path / "c.safetensors")
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, loaded.model.state_dict()[k])
+
+
+def test_wrong_category_checkpoint_is_rejected(tmp_path):
+    tiny_checkpoint(tmp_path / "c.safetensors", category="lamp")
+    with pytest.raises(CheckpointError, match="trained on 'lamp'"):
+        load_checkpoint(tmp_path / "c.safetensors", category="chair")
+
+
+def test_wrong_architecture_checkpoint_is_rejected(tmp_path):
+    tiny_checkpoint(tmp_path / "c.safetensors")
+    meta = json.loads((tmp_path / "c.json").read_text())
+    meta["model"]["feat_len"] = 32
+    (tmp_path / "c.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="has shape"):
+        load_checkpoint(tmp_path / "c.safetensors")
+
+
+def test_truncated_checkpoint_is_rejected(tmp_path):
+    tiny_checkpoint(tmp_path / "c.safetensors")
+    data = (tmp_path / "c.safetensors").read_bytes()
+    (tmp_path / "c.safetensors").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        load_checkpoint(tmp_path / "c.safetensors")
+
+
+def test_checkpoint_without_its_config_is_rejected(tmp_path):
+    tiny_checkpoint(tmp_path / "c.safetensors")
+    (tmp_path / "c.json").unlink()
+    with pytest.raises(CheckpointError, match="c.json is missing"):
+        load_checkpoint(tmp_path / "c.safetensors")
