@@ -93,13 +93,21 @@ class EdgeConv(nn.Module):
         w_a, w_b = self.lin1.weight[:, : self.in_dim], self.lin1.weight[:, self.in_dim :]
         return x @ (w_a - w_b).T + self.lin1.bias, x @ w_b.T
 
-    def aggregate(self, centre: torch.Tensor, neigh: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """centre, neigh: (B, P, H); valid: (B, P) -> (B, P, out) max over real neighbours j."""
+    def aggregate(self, centre: torch.Tensor, neigh: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
+        """centre, neigh: (B, P, H); valid: (B, P), or None when every part is real -> (B, P, out)."""
         edge = torch.relu(centre[:, :, None, :] + neigh[:, None, :, :])  # (B, P_i, P_j, H)
         msg = self.lin2(edge)  # (B, P_i, P_j, out)
+        if valid is None:
+            return msg.amax(dim=2)
         msg = msg.masked_fill(~valid[:, None, :, None], float("-inf"))
-        out = msg.amax(dim=2)
-        return out.masked_fill(~valid[..., None], 0.0)
+        return msg.amax(dim=2).masked_fill(~valid[..., None], 0.0)
+
+    def split_weights(self, widths: tuple[int, ...]) -> list[torch.Tensor]:
+        """lin1 as per-node weights: for each input block of the given widths, (width, 2H) mapping it
+        to [centre term | neighbour term]."""
+        w_a, w_b = self.lin1.weight[:, : self.in_dim], self.lin1.weight[:, self.in_dim :]
+        both = torch.cat([w_a - w_b, w_b], dim=0)  # (2H, D)
+        return [blk.T.contiguous() for blk in both.split(list(widths), dim=1)]
 
     def forward(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """x: (B, P, D), valid: (B, P) -> (B, P, out)."""
@@ -121,28 +129,29 @@ class Condition:
     """What the network needs from the parts, computed once per shape and reused at every step.
 
     part_feat: (B, P, F) PointNet features; instance: (B, P, I) one-hot; valid: (B, P) bool.
-    cond_terms: per EdgeConv layer, the (centre, neighbour) contributions of [part_feat, instance],
-    which never change during sampling.
+    cond_terms: per EdgeConv layer, the contributions of [part_feat, instance] (and lin1's bias) to
+    the per-node centre and neighbour terms, which never change during sampling.
     """
 
     part_feat: torch.Tensor
     instance: torch.Tensor
     valid: torch.Tensor
-    cond_terms: list[tuple[torch.Tensor, torch.Tensor]]
+    cond_terms: list[torch.Tensor]  # per layer (B, P, 2H): [centre | neighbour] terms of the static inputs + bias
+    layer_weights: list[tuple[torch.Tensor, torch.Tensor]]  # per layer (F, 2H) for h and for the time embedding
+    all_valid: bool = False  # no padding: masking can be skipped
 
     def subset(self, rows: torch.Tensor, max_parts: int) -> "Condition":
         """Shapes `rows` only, cut to their first max_parts slots (padding beyond them dropped)."""
         sel = lambda x: x[rows, :max_parts]  # noqa: E731
-        return Condition(sel(self.part_feat), sel(self.instance), sel(self.valid),
-                         [(sel(c), sel(n)) for c, n in self.cond_terms])
+        valid = sel(self.valid)
+        return Condition(sel(self.part_feat), sel(self.instance), valid, [sel(c) for c in self.cond_terms],
+                         self.layer_weights, bool(valid.all()))
 
     def repeat(self, k: int) -> "Condition":
         """Repeat each shape k times along the batch: (B, ...) -> (B * k, ...), shape-major."""
         rep = lambda x: x.repeat_interleave(k, dim=0)  # noqa: E731
-        return Condition(
-            rep(self.part_feat), rep(self.instance), rep(self.valid),
-            [(rep(c), rep(n)) for c, n in self.cond_terms],
-        )
+        return Condition(rep(self.part_feat), rep(self.instance), rep(self.valid),
+                         [rep(c) for c in self.cond_terms], self.layer_weights, self.all_valid)
 
 
 class ScoreNet(nn.Module):
@@ -178,32 +187,31 @@ class ScoreNet(nn.Module):
         return self.condition_from_features(part_feat, instance, valid)
 
     def condition_from_features(self, part_feat: torch.Tensor, instance: torch.Tensor, valid: torch.Tensor) -> Condition:
-        F = self.config.feat_len
+        """Condition from precomputed part features (B, P, F)."""
+        F, I = self.config.feat_len, self.config.instance_dim
         static = torch.cat([part_feat, instance], dim=-1)  # (B, P, F + I)
-        terms = []
+        terms, weights = [], []
         for conv in self.convs:
-            w_a, w_b = conv.lin1.weight[:, :conv.in_dim], conv.lin1.weight[:, conv.in_dim:]
-            # Columns 2F: of each half act on [part feature, instance label].
-            terms.append((static @ (w_a - w_b)[:, 2 * F:].T, static @ w_b[:, 2 * F:].T))
-        return Condition(part_feat, instance, valid.bool(), terms)
+            w_h, w_t, w_s = conv.split_weights((F, F, F + I))  # inputs: [h, time embedding, static]
+            bias = torch.cat([conv.lin1.bias, torch.zeros_like(conv.lin1.bias)])  # the bias belongs to the centre term
+            terms.append(static @ w_s + bias)
+            weights.append((w_h, w_t))
+        valid = valid.bool()
+        return Condition(part_feat, instance, valid, terms, weights, bool(valid.all()))
 
     # -- score ---------------------------------------------------------------------------------
     def score(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
         """poses: (B, P, 6), t: (B,) -> score (B, P, 6); zero on padded parts."""
-        F = self.config.feat_len
         temb = self.time_embed(t)
         temb = temb * torch.sigmoid(temb)  # swish
-        h = self.pose_encoder(poses)
+        h = self.pose_encoder(poses)  # (B, P, F)
+        mask = None if cond.all_valid else cond.valid
         for k, conv in enumerate(self.convs):
-            w_a, w_b = conv.lin1.weight[:, :conv.in_dim], conv.lin1.weight[:, conv.in_dim:]
-            w_c, w_n = (w_a - w_b)[:, :F], w_b[:, :F]
-            # Time embedding is shared by all parts of a shape: project once per shape, broadcast.
-            t_c = temb @ (w_a - w_b)[:, F:2 * F].T + conv.lin1.bias  # (B, H)
-            t_n = temb @ w_b[:, F:2 * F].T
-            static_c, static_n = cond.cond_terms[k]
-            centre = h @ w_c.T + static_c + t_c[:, None, :]
-            neigh = h @ w_n.T + static_n + t_n[:, None, :]
-            h = conv.aggregate(centre, neigh, cond.valid)
+            w_h, w_t = cond.layer_weights[k]
+            # One matmul gives both per-node terms; the time embedding is shared by a shape's parts.
+            terms = h @ w_h + cond.cond_terms[k] + (temb @ w_t)[:, None, :]  # (B, P, 2H)
+            centre, neigh = terms.chunk(2, dim=-1)
+            h = conv.aggregate(centre, neigh, mask)
             if k < len(self.convs) - 1:
                 h = torch.relu(h)
         std = self.sde.marginal_std(t)
