@@ -55,8 +55,10 @@ def shape_metrics(batch, pred7: torch.Tensor) -> AssemblyMetrics:
                          batch.contact_points[0], batch.valid[0], with_diversity=False)
     if pred7.shape[0] > 1:
         sub = batch.part_pcs[0][:, :DIVERSITY_POINTS]
-        m = replace(m, scd_between=pairwise_shape_chamfer(sub, m.matched_pose7, batch.valid[0]))
-    return m
+        between = pairwise_shape_chamfer(sub, m.matched_pose7, batch.valid[0])
+    else:
+        between = torch.zeros(1, 1)  # a single answer: its only pair is itself, at distance 0
+    return replace(m, scd_between=between)
 
 
 def evaluate_method(model: torch.nn.Module, file: ShapeFile, method: Method, samples: int, seed: int,
