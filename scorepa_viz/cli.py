@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Optional
 
 import tyro
 
@@ -135,9 +135,30 @@ def _run_eval(argv: list[str]) -> None:
     tyro.cli(eval_cmd, args=argv, prog="scorepa-viz eval")
 
 
-def _run_view(argv: list[str]) -> None:
-    from .app.server import view_cmd
+def view_cmd(category: Category = "chair", checkpoint: Optional[Path] = None, data: Optional[Path] = None,
+             host: str = "127.0.0.1", port: int = 8080, bglobal_checkpoint: Optional[Path] = None,
+             samples: int = 4, max_fps: float = 30.0) -> None:
+    """Serve the interactive Score-PA viewer and print the URL to open.
 
+    Args:
+        category: chair, table or lamp.
+        checkpoint: Score-PA checkpoint (default: the shipped one; without it, an UNTRAINED network, labelled so).
+        data: HDF5 dataset file (default: the fixed test split).
+        host: interface to serve on (keep 127.0.0.1 unless you mean to share it).
+        port: port to serve on; the next free one when taken.
+        bglobal_checkpoint: B-Global checkpoint shown beside the samples (default: the shipped one, if any).
+        samples: initial number K of side-by-side samples (1-10).
+        max_fps: most frames a second streamed to each browser tab.
+    """
+    from .app.server import run_viewer
+
+    if not 1 <= samples <= 10:
+        raise UserError(f"--samples must be between 1 and 10, got {samples}")
+    run_viewer(category=category, checkpoint=checkpoint, data=data, host=host, port=port,
+               bglobal_checkpoint=bglobal_checkpoint, samples=samples, max_fps=max_fps)
+
+
+def _run_view(argv: list[str]) -> None:
     tyro.cli(view_cmd, args=argv, prog="scorepa-viz")
 
 

@@ -1,0 +1,238 @@
+"""What a sampling run leaves behind: every update's poses, and the metrics of its samples.
+
+A `Recording` holds one sampler's run of K samples of one shape as frames: frame 0 is the prior
+draw x_T, frame i (1..n_updates) the i-th `Step` of the sampler. Memory is tiny next to a browser
+tab: (frames, K, P, 6) float32 twice plus the score translation, e.g. 550 x 10 x 20 x 15 x 4 B = 6.6 MB.
+No viser here: the session draws from it, tests read it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from ..geometry import apply_pose7, pose6_to_pose7
+from ..metrics import PA_THRESHOLD, correct_contacts, gather_poses, match_equivalent_parts, qds_wqds
+from ..samplers import SamplerConfig, Step
+
+PHASE_LABELS = {
+    "prior": "initial noise x_T",
+    "corrector": "PC step (corrector)",
+    "predictor": "PC step (predictor)",
+    "final-corrector": "final correction",
+    "final-predictor": "final prediction",
+    "ode": "ODE step",
+}
+
+
+@dataclass
+class Recording:
+    """Frames of one sampler run. x, x_mean: (frames, K, P, 6); score_t: (frames, K, P, 3).
+
+    score_t[i] is the translation part of the score the i-th update was computed from (zero at frame
+    0); t, sigma: (frames,); step: (frames,) grid index k; phase: one label per frame.
+    """
+
+    name: str
+    config: SamplerConfig
+    x: torch.Tensor
+    x_mean: torch.Tensor
+    score_t: torch.Tensor
+    t: np.ndarray
+    sigma: np.ndarray
+    step: np.ndarray
+    phase: list[str]
+    n_frames: int = 1
+
+    @classmethod
+    def start(cls, name: str, config: SamplerConfig, x_T: torch.Tensor, sigma_T: float) -> "Recording":
+        """Preallocate for config.num_updates() updates after the prior draw x_T (K, P, 6)."""
+        n = config.num_updates() + 1
+        K, P, _ = x_T.shape
+        rec = cls(
+            name, config,
+            x=torch.zeros(n, K, P, 6), x_mean=torch.zeros(n, K, P, 6), score_t=torch.zeros(n, K, P, 3),
+            t=np.zeros(n), sigma=np.zeros(n), step=np.zeros(n, dtype=np.int64), phase=["prior"] * n,
+        )
+        rec.x[0] = x_T
+        rec.x_mean[0] = x_T
+        rec.t[0], rec.sigma[0] = config.t0, sigma_T
+        return rec
+
+    @property
+    def n_updates(self) -> int:
+        """Updates recorded so far (frames after the prior draw)."""
+        return self.n_frames - 1
+
+    @property
+    def complete(self) -> bool:
+        return self.n_frames == self.x.shape[0]
+
+    def append(self, step: Step, score: torch.Tensor | None) -> int:
+        """Record one Step; score (K, P, 6) is the score it was computed from. Returns its frame index."""
+        i = self.n_frames
+        self.x[i] = step.x
+        self.x_mean[i] = step.x_mean
+        if score is not None:
+            self.score_t[i] = score[..., :3]
+        self.t[i], self.sigma[i], self.step[i], self.phase[i] = step.t, step.sigma, step.step, step.phase
+        self.n_frames = i + 1
+        return i
+
+    def pose7(self, frame: int, noisy: bool = False) -> np.ndarray:
+        """Poses of all samples at a frame: (K, P, 7) float32, translation + wxyz."""
+        x = (self.x if noisy else self.x_mean)[frame]
+        return pose6_to_pose7(x).numpy().astype(np.float32)
+
+    def readout(self, frame: int) -> str:
+        """One line: phase, step k of N, t and sigma(t) of a frame."""
+        phase = PHASE_LABELS.get(self.phase[frame], self.phase[frame])
+        if frame == 0:
+            return f"{phase} · t = {self.t[0]:.3f} · σ(t) = {self.sigma[0]:.3f}"
+        return (f"{phase} · step {self.step[frame] + 1} of {self.config.steps} · "
+                f"update {frame} of {self.x.shape[0] - 1} · t = {self.t[frame]:.4f} · σ(t) = {self.sigma[frame]:.4f}")
+
+
+@dataclass(frozen=True)
+class ShapeTruth:
+    """The ground truth of one shape, as the metrics want it.
+
+    part_pcs (P, N, 3); gt_pose7 (P, 7); geo_part_ids (P,); contact_points (P, P, 4); valid (P,) bool.
+    """
+
+    part_pcs: torch.Tensor
+    gt_pose7: torch.Tensor
+    geo_part_ids: torch.Tensor
+    contact_points: torch.Tensor
+    valid: torch.Tensor
+
+
+@dataclass(frozen=True)
+class RunScores:
+    """Metrics of the K final samples of one Recording, and SCD along the run.
+
+    scd (K,) squared-distance units; pa, ca (K,) fractions in [0, 1]; qds, wqds floats; best: the
+    sample with the lowest SCD; curve_frames (F,) frame indices; curve_scd (F, K).
+    """
+
+    scd: np.ndarray
+    pa: np.ndarray
+    ca: np.ndarray
+    qds: float
+    wqds: float
+    best: int
+    curve_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    curve_scd: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+class Cancelled(Exception):
+    """A newer request superseded the metrics being computed."""
+
+
+def _kd_chamfer(a: np.ndarray, b: np.ndarray, tree_a: cKDTree | None = None, tree_b: cKDTree | None = None) -> float:
+    """`metrics.chamfer` of clouds a (N, 3), b (M, 3): mean squared NN distance a->b plus b->a."""
+    d_ab = (tree_b or cKDTree(b)).query(a)[0]
+    d_ba = (tree_a or cKDTree(a)).query(b)[0]
+    return float((d_ab**2).mean() + (d_ba**2).mean())
+
+
+def viewer_metrics(truth: ShapeTruth, pose7: torch.Tensor, cancelled=lambda: False
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """SCD, PA and CA per sample and QDS, WQDS of K poses (K, P, 7) -> (scd (K,), pa (K,), ca (K,), qds, wqds).
+
+    The definitions of `scorepa_viz.metrics.assembly_metrics` (its equivalent-part matching, contact
+    test and QDS are called as they are), but every chamfer goes through a KD-tree: the dense
+    N x M form takes ~1 s per pair of 10k-point shapes on a CPU, which would stall the viewer for
+    a minute at K = 10. Raises Cancelled when `cancelled()` turns true between two chamfers.
+    """
+    pcs = truth.part_pcs
+    valid = truth.valid.bool()
+    pose7 = pose7.to(pcs.dtype)
+    perm = match_equivalent_parts(pcs, pose7, truth.gt_pose7, truth.geo_part_ids, valid)
+    matched = gather_poses(pose7, perm)
+    placed = apply_pose7(matched, pcs)[:, valid].double().numpy()  # (K, V, N, 3), real parts only
+    gt = apply_pose7(truth.gt_pose7, pcs)[valid].double().numpy()  # (V, N, 3)
+    K, V = placed.shape[:2]
+    shapes = placed.reshape(K, -1, 3)
+    gt_shape = gt.reshape(-1, 3)
+    gt_tree = cKDTree(gt_shape)
+    trees = [cKDTree(x) for x in shapes]
+    scd = np.zeros(K)
+    part_ok = np.zeros((K, V), dtype=bool)
+    part_trees = [cKDTree(g) for g in gt]
+    for k in range(K):
+        if cancelled():
+            raise Cancelled
+        scd[k] = _kd_chamfer(shapes[k], gt_shape, trees[k], gt_tree)
+        part_ok[k] = [_kd_chamfer(placed[k, v], gt[v], tree_b=part_trees[v]) < PA_THRESHOLD for v in range(V)]
+    contact_correct, n_contacts = correct_contacts(truth.contact_points, matched, valid)
+    # No contacts: nothing can be misconnected, CA 1 (as AssemblyMetrics.ca).
+    ca = (contact_correct.double() / n_contacts).numpy() if n_contacts else np.ones(K)
+    between = np.zeros((K, K))
+    for i in range(K):
+        for j in range(i + 1, K):
+            if cancelled():
+                raise Cancelled
+            between[i, j] = between[j, i] = _kd_chamfer(shapes[i], shapes[j], trees[i], trees[j])
+    qds, wqds = qds_wqds(torch.from_numpy(between), torch.from_numpy(ca))
+    return scd, part_ok.sum(-1) / max(V, 1), ca, float(qds), float(wqds)
+
+
+def quick_scd(truth: ShapeTruth, pose7: torch.Tensor, points: int) -> np.ndarray:
+    """SCD (K,) of poses (K, P, 7) on the first `points` points of each part, without matching.
+
+    For the SCD-vs-update curve. The assembled cloud does not change when equivalent parts (identical
+    clouds) swap poses, so the matching is skipped; with near-identical equivalents it is a close
+    approximation, and the curve's last point is the exact value anyway.
+    """
+    valid = truth.valid.bool()
+    pcs = truth.part_pcs[valid, :points]
+    placed = apply_pose7(pose7.to(pcs.dtype)[:, valid], pcs).double().numpy()  # (K, V, n, 3)
+    gt = apply_pose7(truth.gt_pose7[valid], pcs).double().numpy().reshape(-1, 3)
+    gt_tree = cKDTree(gt)
+    return np.array([_kd_chamfer(x.reshape(-1, 3), gt, tree_b=gt_tree) for x in placed])
+
+
+def curve_frames(n_frames: int, count: int = 30) -> np.ndarray:
+    """Up to `count` frame indices spread evenly over 0 .. n_frames - 1, both ends included."""
+    return np.unique(np.linspace(0, n_frames - 1, min(count, n_frames)).round().astype(np.int64))
+
+
+def score_recording(rec: Recording, truth: ShapeTruth, frames: np.ndarray, curve_points: int = 200,
+                    cancelled=lambda: False) -> RunScores:
+    """Metrics of the final frame (full clouds) and SCD at `frames` (clamped to this run's last frame).
+
+    The curve uses the first `curve_points` points of each part (clouds are stored in random order,
+    so that is a uniform subsample): enough to see the trend at a fraction of the cost; its last
+    point is the exact final SCD. Raises Cancelled when `cancelled()` turns true part-way.
+    """
+    last = rec.n_frames - 1
+    scd, pa, ca, qds, wqds = viewer_metrics(truth, pose6_to_pose7(rec.x_mean[last]), cancelled=cancelled)
+    curve = np.zeros((len(frames), scd.shape[0]))
+    for row, f in enumerate(frames):
+        f = min(int(f), last)
+        if f == last:
+            curve[row] = scd
+            continue
+        if cancelled():
+            raise Cancelled
+        curve[row] = quick_scd(truth, pose6_to_pose7(rec.x_mean[f]), curve_points)
+    return RunScores(scd, pa, ca, qds, wqds, int(np.argmin(scd)), np.asarray(frames), curve)
+
+
+def format_scores(name: str, s: RunScores) -> str:
+    """Markdown table of per-sample SCD / PA / CA, then QDS and WQDS."""
+    rows = [f"**{name}** — best sample ★ (lowest SCD)", "", "| sample | SCD | PA | CA |", "|---|---|---|---|"]
+    for k in range(len(s.scd)):
+        star = " ★" if k == s.best else ""
+        rows.append(f"| {k}{star} | {s.scd[k]:.4f} | {100 * s.pa[k]:.0f}% | {100 * s.ca[k]:.0f}% |")
+    rows += ["", f"QDS = {_fmt(s.qds)} · WQDS = {_fmt(s.wqds)} (across the {len(s.scd)} samples)"]
+    return "\n".join(rows)
+
+
+def _fmt(v: float) -> str:
+    return "n/a" if math.isnan(v) else f"{v:.4f}"

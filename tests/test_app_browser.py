@@ -1,0 +1,113 @@
+"""The viewer in a real browser: Debian's chromium driven by Playwright, headless, software WebGL.
+
+Never runs `playwright install`: it needs /usr/bin/chromium and fails (not skips) without it.
+The server runs in this process on 127.0.0.1, so the tests can look at the session the page drives.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from scorepa_viz.app import start_viewer
+from scorepa_viz.samplers import SamplerConfig
+from test_app_server import tiny_resources
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--no-first-run"]
+TIMEOUT_MS = 60_000  # software WebGL on two shared cores is slow to start
+
+
+def launch(playwright, profile: Path):
+    """A fresh headless chromium (own profile dir) with a 1280 x 800 page size."""
+    assert os.path.exists(CHROMIUM), f"Debian chromium is required at {CHROMIUM} (apt-get install chromium)"
+    return playwright.chromium.launch_persistent_context(
+        str(profile), executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS,
+        viewport={"width": 1280, "height": 800})
+
+
+def wait_until(condition, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out waiting for the server to see the browser's change"
+        time.sleep(0.05)
+
+
+def type_number(page, label: str, value: str) -> None:
+    field = page.get_by_label(label, exact=True)
+    field.fill(value)
+    field.press("Enter")
+
+
+def screenshot_at(page, session, frame: int, path: Path) -> np.ndarray:
+    """Show a recorded frame, wait until the browser has it (the read-out arrives in the same atomic
+    batch as the poses), and return the page as an (H, W, 3) array; also saved to `path`."""
+    session.show_frame(frame)
+    page.get_by_text(f"update {frame} of", exact=False).first.wait_for(timeout=TIMEOUT_MS)
+    time.sleep(0.5)  # a few animation frames for the renderer
+    png = page.screenshot(path=str(path))
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    """One chromium for the module (starting it is most of the cost); tests open their own pages."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        ctx = launch(pw, tmp_path_factory.mktemp("profile"))
+        yield ctx
+        ctx.close()
+
+
+@pytest.fixture
+def viewer():
+    v = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
+    yield v
+    v.stop()
+
+
+def open_viewer(browser, viewer):
+    page = browser.new_page()
+    page.goto(viewer.url)
+    page.get_by_role("button", name="Sample").wait_for(timeout=TIMEOUT_MS)  # connected, GUI built
+    return page
+
+
+def test_sample_in_the_browser_animates_and_typed_knobs_reach_the_server(browser, viewer, tmp_path):
+    page = open_viewer(browser, viewer)
+    try:
+        session = viewer.wait_for_session()
+        type_number(page, "N steps", "12")
+        type_number(page, "C_F final correctors", "4")
+        wait_until(lambda: session.panels.gui_steps.value == 12 and session.panels.gui_final_corrector.value == 4)
+
+        page.get_by_role("button", name="Sample").click()
+        page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
+        assert session.recordings[0].n_updates == SamplerConfig(steps=12, final_corrector_steps=4).num_updates()
+
+        early = screenshot_at(page, session, 1, tmp_path / "early.png")
+        final = screenshot_at(page, session, session.num_frames - 1, tmp_path / "final.png")
+        assert early.std() > 10 and final.std() > 10, "a blank page"
+        assert np.abs(early - final).mean() > 0.5, "the scene did not change between the first and last update"
+    finally:
+        page.close()
+
+
+def test_each_tab_gets_its_own_session(browser, viewer):
+    pages = [open_viewer(browser, viewer), open_viewer(browser, viewer)]
+    try:
+        wait_until(lambda: len(viewer.sessions) == 2)
+        type_number(pages[1], "N steps", "9")
+        steps = lambda: sorted(s.panels.gui_steps.value for s in viewer.sessions.values())  # noqa: E731
+        wait_until(lambda: steps() == [9, 250])  # one tab changed, the other kept its own value
+    finally:
+        for page in pages:
+            page.close()

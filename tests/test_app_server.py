@@ -1,0 +1,423 @@
+"""The viewer through viser's Python API (no browser): controls, sampling, stopping, knobs, recording.
+
+A session is attached to the server itself (a client session behaves the same, scoped to one tab);
+clicking a button from Python (`button.value = True`) runs its callbacks, as a browser click would.
+Tiny model and hand-made four-part chairs, so every test takes well under a second or two.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+import viser
+
+from scorepa_viz.app import Resources, Session, run_viewer, start_viewer
+from scorepa_viz.app.scene import part_colors
+from scorepa_viz.data.process import ShapeRecord, compute_contact_points
+from scorepa_viz.model import ModelConfig, ScoreNet
+from scorepa_viz.samplers import SamplerConfig, default_snr
+
+
+# -- fixtures shared with test_app_browser.py --------------------------------------------------------
+def make_records(n: int = 3, points: int = 64, meshes: bool = True) -> list[ShapeRecord]:
+    """n four-part chairs (seat, back, two equivalent legs), `points` points per part."""
+    rng = np.random.default_rng(0)
+    boxes = [((1.0, 0.1, 1.0), (0.0, 0.0, 0.0), 0), ((1.0, 0.8, 0.1), (0.0, 0.45, -0.45), 1),
+             ((0.1, 0.5, 0.1), (-0.45, -0.3, 0.45), 2), ((0.1, 0.5, 0.1), (0.45, -0.3, 0.45), 2)]
+    records = []
+    for i in range(n):
+        pcs, poses, mesh_list = [], [], []
+        for extents, centre, _ in boxes:
+            box = trimesh.creation.box(extents=extents)
+            pcs.append(trimesh.sample.sample_surface(box, points, seed=rng)[0].astype(np.float32))
+            mesh_list.append((box.vertices.astype(np.float32), box.faces.astype(np.int32)))
+            poses.append([centre[0], centre[1] + 0.05 * i, centre[2], 1.0, 0.0, 0.0, 0.0])
+        pcs, poses = np.stack(pcs), np.asarray(poses, dtype=np.float32)
+        records.append(ShapeRecord(f"fake_{i}", "chair", pcs, poses, np.array([b[2] for b in boxes], np.int32),
+                                   compute_contact_points(pcs, poses), mesh_list if meshes else None,
+                                   ["seat", "back", "leg", "leg"]))
+    return records
+
+
+def tiny_model() -> ScoreNet:
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        return ScoreNet(ModelConfig(feat_len=16, pointnet_channels=(16, 32), encoder_points=32)).eval()
+
+
+class AssemblingModel:
+    """A stand-in for a trained network whose samples land near the ground truth (for pictures).
+
+    The exact score of poses ~ N(gt, VAR I) diffused by the VE SDE: (gt - x) / (VAR + sigma_t^2).
+    It recognises the shapes it was built with from their part clouds.
+    """
+
+    VAR = 0.1  # keeps the last Euler-Maruyama step stable even for N ~ 10
+
+    class Cond:
+        def __init__(self, gt6: torch.Tensor):
+            self.gt6 = gt6  # (B, P, 6)
+
+        def repeat(self, k: int) -> "AssemblingModel.Cond":
+            return AssemblingModel.Cond(self.gt6.repeat_interleave(k, dim=0))
+
+    def __init__(self, records: list[ShapeRecord]):
+        from scorepa_viz.geometry import pose7_to_pose6
+        from scorepa_viz.sde import VESDE
+
+        self.sde = VESDE()
+        self.shapes = [(torch.from_numpy(r.part_pcs), pose7_to_pose6(torch.from_numpy(r.part_poses))) for r in records]
+
+    def condition(self, part_pcs: torch.Tensor, instance: torch.Tensor, valid: torch.Tensor) -> "AssemblingModel.Cond":
+        gt6 = next(gt for pcs, gt in self.shapes if pcs.shape == part_pcs.shape[1:] and torch.equal(pcs, part_pcs[0]))
+        return AssemblingModel.Cond(gt6[None])
+
+    def score(self, x: torch.Tensor, t: torch.Tensor, cond: "AssemblingModel.Cond") -> torch.Tensor:
+        return (cond.gt6 - x) / (self.VAR + self.sde.marginal_std(t)[:, None, None] ** 2)
+
+
+def tiny_resources(assembling: bool = False, **kw) -> Resources:
+    """Three fake chairs with the tiny untrained ScoreNet, or with the AssemblingModel stand-in."""
+    records = make_records()
+    model = AssemblingModel(records) if assembling else tiny_model()
+    return Resources("chair", records, model, "tiny test model", **kw)
+
+
+def sampling_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name.startswith("scorepa-sample-") and t.is_alive()]
+
+
+@pytest.fixture(scope="module")
+def server():
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture
+def session(server):
+    s = Session(server, tiny_resources())
+    yield s
+    s.close()
+
+
+def click(button: viser.GuiButtonHandle) -> None:
+    button.value = True  # runs the on_click callbacks in this thread, like a browser click
+
+
+def small_run(session: Session, steps: int = 5, final: int = 3, k: int = 2) -> None:
+    p = session.panels
+    p.gui_steps.value, p.gui_final_corrector.value, p.gui_k.value = steps, final, k
+
+
+# -- controls ---------------------------------------------------------------------------------------
+def test_controls_exist_with_the_paper_defaults(session):
+    p = session.panels
+    assert p.gui_sample.label == "Sample"
+    for handle in (p.gui_shape, p.gui_random, p.gui_reference, p.gui_sampler, p.gui_steps, p.gui_corrector,
+                   p.gui_final_corrector, p.gui_decay, p.gui_snr, p.gui_k, p.gui_seed, p.gui_speed, p.gui_stop,
+                   p.gui_regenerate, p.gui_timeline, p.gui_play, p.gui_loop, p.gui_compare, p.gui_traces, p.gui_arrows):
+        assert handle is not None
+    assert set(p.gui_sampler.options) == {"fpc", "pc", "fpc-nodecay", "ode"}
+    paper = SamplerConfig()
+    assert p.sampler_config() == SamplerConfig(snr=default_snr("chair"))
+    assert (p.gui_steps.value, p.gui_corrector.value, p.gui_final_corrector.value, p.gui_decay.value) == (
+        paper.steps, paper.corrector_steps, paper.final_corrector_steps, paper.decay)
+
+
+def test_untrained_label_is_shown_in_the_header(server):
+    s = Session(server, Resources("chair", make_records(1), tiny_model(), "⚠ **UNTRAINED model**"))
+    try:
+        assert "UNTRAINED" in s.panels.gui_header.content
+    finally:
+        s.close()
+
+
+# -- sampling ---------------------------------------------------------------------------------------
+def test_sample_runs_to_completion_and_moves_the_parts(session):
+    small_run(session)
+    click(session.panels.gui_sample)
+    assert session.wait(30) and session.state == "done"
+    part = session._lanes[0][0].parts[1]
+    end = part.position.copy()
+    session.show_frame(0)  # the initial noise x_T
+    start = part.position.copy()
+    assert np.abs(end - start).max() > 1e-3
+    assert "done" in session.panels.gui_status.content
+
+
+def test_metrics_are_read_out_with_their_names(session):
+    small_run(session, k=3)
+    click(session.panels.gui_sample)
+    assert session.wait(30) and session.state == "done"
+    text = session.panels.gui_metrics.content
+    for name in ("SCD", "PA", "CA", "QDS", "WQDS", "★"):
+        assert name in text
+    scores = session.scores[0]
+    assert scores.scd.shape == (3,) and scores.best == int(np.argmin(scores.scd))
+    assert "★ best" in session._lanes[0][scores.best].label.text
+    assert session.panels.gui_scd_plot is not None and session.panels.gui_sigma_plot is not None
+
+
+def test_knobs_reach_the_sampler(session):
+    p = session.panels
+    small_run(session, steps=7, final=3)
+    click(p.gui_sample)
+    assert session.wait(30)
+    assert session.recordings[0].n_updates == SamplerConfig(steps=7, final_corrector_steps=3).num_updates()
+    p.gui_sampler.value, p.gui_corrector.value = "pc", 2
+    click(p.gui_sample)
+    assert session.wait(30)
+    rec = session.recordings[0]
+    assert rec.config.sampler == "pc" and rec.n_updates == SamplerConfig("pc", steps=7, corrector_steps=2).num_updates()
+
+
+def test_every_update_is_recorded_even_when_frames_are_dropped(server):
+    s = Session(server, tiny_resources(max_fps=2.0))
+    try:
+        small_run(s, steps=40, final=10)
+        click(s.panels.gui_sample)
+        assert s.wait(30)
+        rec = s.recordings[0]
+        assert rec.complete and rec.n_updates == SamplerConfig(steps=40, final_corrector_steps=10).num_updates()
+        assert s.stats["frames_sent"] < rec.n_updates  # throttled to the socket, not to the recording
+    finally:
+        s.close()
+
+
+def test_stop_cancels_within_a_fraction_of_a_second(session):
+    p = session.panels
+    p.gui_steps.value = 2000
+    click(p.gui_sample)
+    time.sleep(0.2)
+    assert session.sampling
+    t0 = time.perf_counter()
+    click(p.gui_stop)
+    assert time.perf_counter() - t0 < 0.5
+    assert not session.sampling and not sampling_threads()
+    assert session.state == "stopped" and not session.recordings[0].complete
+
+
+def test_changing_a_knob_mid_run_restarts_with_one_sampling_thread(session):
+    p = session.panels
+    p.gui_steps.value = 2000
+    click(p.gui_sample)
+    time.sleep(0.1)
+    p.gui_steps.value = 1500  # mid-run: cancel + join, then restart with the new N
+    assert len(sampling_threads()) == 1
+    time.sleep(0.1)
+    session.stop()
+    assert session.recordings[0].config.steps == 1500
+    assert not sampling_threads()
+
+
+def test_the_same_seed_reproduces_a_run_and_regenerate_changes_it(session):
+    small_run(session)
+    session.panels.gui_seed.value = 5
+    click(session.panels.gui_sample)
+    session.wait(30)
+    first = session.recordings[0].x_mean[-1].clone()
+    click(session.panels.gui_sample)
+    session.wait(30)
+    assert torch.equal(session.recordings[0].x_mean[-1], first)
+    click(session.panels.gui_regenerate)
+    session.wait(30)
+    assert session.panels.gui_seed.value != 5
+    assert not torch.equal(session.recordings[0].x_mean[-1], first)
+
+
+def test_compare_runs_pc_and_fpc_from_the_same_noise(session):
+    p = session.panels
+    small_run(session, steps=6, final=2)
+    p.gui_compare.value = True
+    click(p.gui_sample)
+    assert session.wait(30) and session.state == "done"
+    pc, fpc = session.recordings
+    assert (pc.config.sampler, fpc.config.sampler) == ("pc", "fpc")
+    assert torch.equal(pc.x[0], fpc.x[0])
+    assert len(session._lanes) == 2 and len(session.scores) == 2
+
+
+def test_bglobal_answer_is_drawn_beside_the_samples_with_its_metrics(server):
+    from scorepa_viz.baselines import BGlobal, BGlobalConfig
+
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        bglobal = BGlobal(BGlobalConfig(feat_len=16, pointnet_channels=(16, 32), encoder_points=32)).eval()
+    s = Session(server, tiny_resources(bglobal=bglobal))
+    try:
+        nodes = s._refs["bglobal"]
+        assert "B-Global" in nodes.label.text and "SCD" in nodes.label.text
+        assert s.panels.gui_bglobal.visible
+        small_run(s, k=3)
+        click(s.panels.gui_sample)
+        s.wait(30)
+        assert nodes.frame.position[0] == pytest.approx(3 * 1.5)  # right of the last sample
+    finally:
+        s.close()
+
+
+# -- timeline and display ---------------------------------------------------------------------------
+def test_switching_to_point_clouds_redraws_the_run(session):
+    small_run(session)
+    click(session.panels.gui_sample)
+    session.wait(30)
+    session.panels.gui_draw_as.value = "point clouds"
+    part = session._lanes[0][0].parts[0]
+    assert isinstance(part, viser.PointCloudHandle) and isinstance(session._refs["gt"].parts[0], viser.PointCloudHandle)
+    np.testing.assert_allclose(part.position, session.recordings[0].pose7(session.frame)[0, 0, :3], atol=1e-5)
+
+
+def test_score_arrows_and_traces_follow_the_frame(session):
+    small_run(session)
+    session.panels.gui_arrows.value = True
+    click(session.panels.gui_sample)
+    session.wait(30)
+    nodes = session._lanes[0][0]
+    session.show_frame(4)
+    assert nodes.arrows.visible and nodes.trace.visible
+    np.testing.assert_allclose(nodes.arrows.points[:, 0], session.recordings[0].pose7(4)[0, :, :3], atol=1e-5)
+    session.show_frame(0)  # the prior draw has no score and no past
+    assert not nodes.arrows.visible and not nodes.trace.visible
+
+
+def test_timeline_scrubbing_shows_the_recorded_frame(session):
+    small_run(session)
+    click(session.panels.gui_sample)
+    session.wait(30)
+    session.panels.gui_timeline.value = 3
+    pose7 = session.recordings[0].pose7(3)
+    part = session._lanes[0][1].parts[2]
+    np.testing.assert_allclose(part.position, pose7[1, 2, :3], atol=1e-5)
+    np.testing.assert_allclose(np.abs(part.wxyz), np.abs(pose7[1, 2, 3:]), atol=1e-5)
+    assert "step" in session.panels.gui_readout.content and "σ(t)" in session.panels.gui_readout.content
+
+
+def test_play_advances_and_pause_stops(session):
+    small_run(session, steps=30, final=5)
+    session.panels.gui_speed.value = 200
+    click(session.panels.gui_sample)
+    session.wait(30)
+    session.show_frame(0)
+    click(session.panels.gui_play)
+    time.sleep(0.3)
+    click(session.panels.gui_play)
+    assert session.frame > 0 and session._player is None
+    assert session.panels.gui_play.label == "Play"
+
+
+def test_scene_nodes_are_reused_between_runs(session):
+    small_run(session)
+    click(session.panels.gui_sample)
+    session.wait(30)
+    nodes = session._lanes[0][0].parts[0]
+    click(session.panels.gui_regenerate)
+    session.wait(30)
+    assert session._lanes[0][0].parts[0] is nodes
+
+
+def test_a_new_shape_cancels_the_run_and_clears_the_samples(session):
+    session.panels.gui_steps.value = 2000
+    click(session.panels.gui_sample)
+    time.sleep(0.1)
+    session.panels.gui_shape.value = 2
+    assert not sampling_threads()
+    assert session.shape.index == 2 and session.recordings == [] and session._lanes == []
+
+
+def test_out_of_range_typed_numbers_are_clamped_and_notified(session):
+    session.panels.gui_steps.value = 100000
+    assert session.panels.gui_steps.value == 2000
+    session.panels.gui_snr.value = -1.0
+    assert session.panels.gui_snr.value == pytest.approx(0.01)
+    assert any("N steps" in title for title, _ in session.notices)
+    assert any("r snr" in title for title, _ in session.notices)
+
+
+def test_viewer_metrics_agree_with_the_metrics_module():
+    from scorepa_viz.app.recording import ShapeTruth, viewer_metrics
+    from scorepa_viz.geometry import pose6_to_pose7, pose7_to_pose6
+    from scorepa_viz.metrics import assembly_metrics, qds_wqds
+
+    rec = make_records(1)[0]
+    truth = ShapeTruth(torch.from_numpy(rec.part_pcs), torch.from_numpy(rec.part_poses),
+                       torch.from_numpy(rec.geo_part_ids).long(), torch.from_numpy(rec.contact_points),
+                       torch.ones(4, dtype=torch.bool))
+    gt6 = pose7_to_pose6(truth.gt_pose7)
+    noise = torch.randn(3, 4, 6, generator=torch.Generator().manual_seed(1)) * torch.tensor([0.05] * 3 + [0.1] * 3)
+    pred = pose6_to_pose7(gt6[None] + noise)
+    pred[0] = truth.gt_pose7  # a perfect sample
+    pred[0, [2, 3]] = truth.gt_pose7[[3, 2]]  # ... with its two identical legs swapped
+    scd, pa, ca, qds, wqds = viewer_metrics(truth, pred)
+    ref = assembly_metrics(truth.part_pcs, pred, truth.gt_pose7, truth.geo_part_ids, truth.contact_points, truth.valid)
+    np.testing.assert_allclose(scd, ref.scd.numpy(), rtol=1e-4, atol=1e-7)
+    np.testing.assert_allclose(pa, ref.part_correct.sum(-1).numpy() / 4)
+    np.testing.assert_allclose(ca, ref.ca.numpy())
+    ref_qds, ref_wqds = qds_wqds(ref.scd_between, ref.ca)
+    assert qds == pytest.approx(float(ref_qds), rel=1e-4, abs=1e-8)
+    assert wqds == pytest.approx(float(ref_wqds), rel=1e-4, abs=1e-8)
+    assert scd[0] == pytest.approx(0.0, abs=1e-9) and pa[0] == 1.0 and ca[0] == 1.0
+
+
+def test_equivalent_parts_share_a_hue_in_different_shades():
+    import colorsys
+
+    colors = part_colors(np.array([0, 1, 2, 2]))
+    hue = [colorsys.rgb_to_hls(*(c / 255.0))[0] for c in colors]
+    assert abs(hue[2] - hue[3]) < 0.02 and not np.array_equal(colors[2], colors[3])
+    assert abs(hue[0] - hue[1]) > 0.1
+
+
+# -- serving --------------------------------------------------------------------------------------
+def test_a_port_in_use_moves_to_the_next_free_port(capsys):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        viewer = start_viewer(tiny_resources(), host="127.0.0.1", port=port)
+        try:
+            assert viewer.server.get_port() != port
+            assert f"port {port} is in use" in capsys.readouterr().out
+        finally:
+            viewer.stop()
+
+
+def test_a_missing_data_file_is_a_clear_error(tmp_path):
+    from scorepa_viz.data.h5format import DatasetError
+
+    with pytest.raises(DatasetError, match="no such dataset file"):
+        run_viewer("chair", data=tmp_path / "nope.h5", block=False)
+
+
+def test_a_missing_explicit_checkpoint_is_a_clear_error(tmp_path):
+    from scorepa_viz.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        run_viewer("chair", checkpoint=tmp_path / "nope.safetensors", shapes=make_records(1), block=False)
+
+
+def test_a_checkpoint_of_another_category_is_a_clear_error(tmp_path):
+    from scorepa_viz.checkpoint import CheckpointError, save_checkpoint
+
+    save_checkpoint(tmp_path / "table.safetensors", tiny_model(), {"category": "table"})
+    with pytest.raises(CheckpointError, match="trained on 'table'"):
+        run_viewer("chair", checkpoint=tmp_path / "table.safetensors", shapes=make_records(1), block=False)
+
+
+def test_a_missing_default_checkpoint_serves_a_labelled_untrained_model(tmp_path, monkeypatch, capsys):
+    import scorepa_viz.paths as paths
+
+    monkeypatch.setattr(paths, "default_checkpoint", lambda category, kind="score": tmp_path / f"{category}_{kind}.st")
+    viewer = run_viewer("chair", shapes=make_records(1), port=0, block=False)
+    try:
+        assert "UNTRAINED" in viewer.res.model_label
+        out = capsys.readouterr().out
+        assert "UNTRAINED" in out and viewer.url in out
+    finally:
+        viewer.stop()
