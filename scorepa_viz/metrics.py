@@ -8,16 +8,21 @@ One shape is scored from K sampled assemblies by `assembly_metrics`; `MetricTota
 minimum matching over the K samples and sums over a dataset. Geometrically equivalent parts are
 matched to the ground truth (Hungarian algorithm) before every metric.
 
-Pure torch, plus scipy's `linear_sum_assignment`; no file I/O.
+Torch, plus scipy's `linear_sum_assignment` and `cKDTree`; no file I/O. Chamfer distances of CPU
+tensors that need no gradient go through KD-tree nearest-neighbour queries (O(N log M) per pair);
+tensors on an accelerator or requiring grad use the dense, differentiable N x M form.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 
 from scorepa_viz.geometry import apply_pose7
 
@@ -35,6 +40,7 @@ __all__ = [
     "qds_wqds",
     "AssemblyMetrics",
     "assembly_metrics",
+    "MetricsCancelled",
     "MetricTotals",
 ]
 
@@ -44,6 +50,15 @@ QDS_TAU = 0.5  # tau_q of the paper: CA a sample needs to count in QDS
 
 # Entries of one block of the distance matrix in `chamfer`: 2**23 float32 = 32 MiB.
 _BLOCK_ELEMENTS = 2**23
+
+
+class MetricsCancelled(Exception):
+    """`assembly_metrics` stopped early because its `cancelled()` hook returned True."""
+
+
+def _check_cancelled(cancelled: Callable[[], bool] | None) -> None:
+    if cancelled is not None and cancelled():
+        raise MetricsCancelled
 
 
 def _check_points(x: torch.Tensor, name: str) -> None:
@@ -57,33 +72,108 @@ def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (x * w).sum(-2) / w.sum(-2).clamp_min(1.0)
 
 
+def _use_kdtree(method: str, *tensors: torch.Tensor) -> bool:
+    """Whether `chamfer`'s `method` picks the KD-tree path for these tensors."""
+    if method not in ("auto", "dense", "kdtree"):
+        raise ValueError(f"method must be 'auto', 'dense' or 'kdtree', got {method!r}")
+    if method != "auto":
+        return method == "kdtree"
+    needs_grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+    return not needs_grad and all(t.device.type == "cpu" for t in tensors)
+
+
+class _KdClouds:
+    """The distinct clouds of points x (..., N, 3) under mask (..., N) | None, for KD-tree chamfers.
+
+    A cloud is one element of the broadcast of x's and mask's own batch shapes (so a cloud that
+    `chamfer` broadcasts against many others is stored, and its tree built, once). Holds each
+    cloud's real points in float64 and builds its KD-tree on first use.
+    """
+
+    def __init__(self, x: torch.Tensor, mask: torch.Tensor | None) -> None:
+        n = x.shape[-2]
+        own = x.shape[:-2] if mask is None else torch.broadcast_shapes(x.shape[:-2], mask.shape[:-1])
+        self.shape = own
+        pts = x.detach().expand(own + (n, 3)).reshape(-1, n, 3).cpu().double().numpy()
+        if mask is None:
+            self.points = list(pts)
+        else:
+            keep = mask.detach().bool().expand(own + (n,)).reshape(-1, n).cpu().numpy()
+            self.points = [p[k] for p, k in zip(pts, keep)]
+        # An empty cloud gives nan, as the dense mean over no point; so does a non-finite real point.
+        self.ok = [len(p) > 0 and bool(np.isfinite(p).all()) for p in self.points]
+        self._trees: dict[int, cKDTree] = {}
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def index(self, batch: torch.Size) -> np.ndarray:
+        """(prod(batch),) cloud used by each element of `batch`, which `self.shape` broadcasts to."""
+        return torch.arange(len(self)).reshape(self.shape).expand(batch).reshape(-1).numpy()
+
+    def tree(self, i: int) -> cKDTree:
+        if i not in self._trees:
+            self._trees[i] = cKDTree(self.points[i])
+        return self._trees[i]
+
+
+def _kd_pair(a: _KdClouds, i: int, b: _KdClouds, j: int) -> float:
+    """Chamfer of cloud i of a and cloud j of b (float64): mean NN squared distance both ways."""
+    if not (a.ok[i] and b.ok[j]):
+        return math.nan
+    d_ab = b.tree(j).query(a.points[i])[0]
+    d_ba = a.tree(i).query(b.points[j])[0]
+    return float(np.mean(d_ab * d_ab) + np.mean(d_ba * d_ba))
+
+
+def _result_dtype(a: torch.Tensor, b: torch.Tensor) -> torch.dtype:
+    dtype = torch.promote_types(a.dtype, b.dtype)
+    return dtype if dtype.is_floating_point else torch.get_default_dtype()
+
+
 def chamfer(
     a: torch.Tensor,
     b: torch.Tensor,
     a_mask: torch.Tensor | None = None,
     b_mask: torch.Tensor | None = None,
     chunk: int | None = None,
+    method: str = "auto",
 ) -> torch.Tensor:
     """Chamfer distance between point clouds a (..., N, 3) and b (..., M, 3) -> (...).
 
     mean over a of min over b of |a - b|^2, plus mean over b of min over a (squared distances, the
     official code's `dist1.mean() + dist2.mean()`). Leading dimensions broadcast. `a_mask` (..., N)
     and `b_mask` (..., M) bool select the real points (False: padding, ignored); a cloud with no real
-    point gives nan. The N x M distances are computed `chunk` points of a at a time (None: blocks of
-    about 32 MiB per batch), so memory stays bounded for large clouds.
+    point gives nan.
+
+    `method`: "kdtree" answers each pair with scipy KD-tree nearest-neighbour queries in float64
+    (a tree per distinct cloud: a cloud broadcast against many is indexed once), detached from
+    autograd; "dense" computes the N x M distances in torch, `chunk` points of a at a time (None:
+    blocks of about 32 MiB per batch), differentiable and on any device; "auto" (default) takes
+    "kdtree" for CPU tensors that need no gradient, "dense" otherwise. Both agree to float rounding.
     """
     _check_points(a, "a")
     _check_points(b, "b")
+    if chunk is not None and chunk < 1:
+        raise ValueError(f"chunk must be >= 1, got {chunk}")
     batch = torch.broadcast_shapes(a.shape[:-2], b.shape[:-2])
     n, m = a.shape[-2], b.shape[-2]
+    if a_mask is not None:
+        batch = torch.broadcast_shapes(batch, a_mask.shape[:-1])
+    if b_mask is not None:
+        batch = torch.broadcast_shapes(batch, b_mask.shape[:-1])
+    if _use_kdtree(method, a, b):
+        clouds_a, clouds_b = _KdClouds(a, a_mask), _KdClouds(b, b_mask)
+        pairs = zip(clouds_a.index(batch).tolist(), clouds_b.index(batch).tolist())
+        out = [_kd_pair(clouds_a, i, clouds_b, j) for i, j in pairs]
+        return torch.tensor(out, dtype=torch.float64).reshape(batch).to(_result_dtype(a, b)).to(a.device)
+
     a = a.expand(batch + (n, 3))
     b = b.expand(batch + (m, 3))
     a_mask = torch.ones(batch + (n,), dtype=torch.bool, device=a.device) if a_mask is None else a_mask.expand(batch + (n,))
     b_mask = torch.ones(batch + (m,), dtype=torch.bool, device=b.device) if b_mask is None else b_mask.expand(batch + (m,))
     if chunk is None:
         chunk = max(1, _BLOCK_ELEMENTS // max(1, math.prod(batch) * m))
-    if chunk < 1:
-        raise ValueError(f"chunk must be >= 1, got {chunk}")
 
     # Zero the padding so that garbage (even nan) there cannot leak through the matmul below.
     a = torch.where(a_mask[..., None], a, torch.zeros((), dtype=a.dtype, device=a.device))
@@ -104,7 +194,9 @@ def chamfer(
         d = a_c @ b_t  # (..., c, M)
         d.mul_(-2.0).add_((a_c * a_c).sum(-1)[..., None]).add_(b_sq[..., None, :]).clamp_min_(0.0)
         a_to_b.append(d.amin(-1))
-        d.masked_fill_(~a_mask[..., start : start + chunk, None], math.inf)
+        pad = ~a_mask[..., start : start + chunk, None]
+        # In place only without autograd: amin's backward needs d as it was.
+        d = d.masked_fill(pad, math.inf) if d.requires_grad else d.masked_fill_(pad, math.inf)
         b_to_a = torch.minimum(b_to_a, d.amin(-2))
     a_to_b = torch.cat(a_to_b, -1)
 
@@ -202,21 +294,38 @@ def shape_chamfer(
     return chamfer(_assemble(part_pcs, pose7, valid), _assemble(part_pcs, gt_pose7.to(pose7.dtype), valid))
 
 
-def pairwise_shape_chamfer(part_pcs: torch.Tensor, pose7: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+def pairwise_shape_chamfer(
+    part_pcs: torch.Tensor,
+    pose7: torch.Tensor,
+    valid: torch.Tensor | None = None,
+    cancelled: Callable[[], bool] | None = None,
+) -> torch.Tensor:
     """SCD between every two of K assemblies -> (K, K), symmetric, zero diagonal.
 
-    part_pcs (P, N, 3); pose7 (K, P, 7); valid (P,) bool. The distance D of QDS / WQDS.
+    part_pcs (P, N, 3); pose7 (K, P, 7); valid (P,) bool. The distance D of QDS / WQDS. On the
+    KD-tree path (see `chamfer`) each of the K shapes is indexed once for its K - 1 pairs, and
+    `cancelled()` (None: never) is asked before each pair: raises MetricsCancelled when it is true.
     """
     valid = _check_shape_inputs(part_pcs, pose7, valid)
     k = pose7.shape[0]
     shapes = _assemble(part_pcs, pose7, valid)  # (K, V * N, 3)
     i, j = torch.triu_indices(k, k, 1, device=pose7.device)
     d = torch.zeros(k, k, dtype=shapes.dtype, device=shapes.device)
-    if i.numel():
-        # Chamfer is symmetric: one evaluation per unordered pair.
+    if not i.numel():
+        return d
+    # Chamfer is symmetric: one evaluation per unordered pair.
+    if _use_kdtree("auto", shapes):
+        clouds = _KdClouds(shapes, None)
+        d_ij = []
+        for a, b in zip(i.tolist(), j.tolist()):
+            _check_cancelled(cancelled)
+            d_ij.append(_kd_pair(clouds, a, clouds, b))
+        d_ij = torch.tensor(d_ij, dtype=torch.float64).to(d.dtype)
+    else:
+        _check_cancelled(cancelled)
         d_ij = chamfer(shapes[i], shapes[j])
-        d[i, j] = d_ij
-        d[j, i] = d_ij
+    d[i, j] = d_ij
+    d[j, i] = d_ij
     return d
 
 
@@ -234,9 +343,12 @@ def correct_parts(
     """
     valid = _check_shape_inputs(part_pcs, pose7, valid)
     _check_gt(gt_pose7, part_pcs.shape[0])
-    pcs = part_pcs.to(pose7.dtype)
-    d = chamfer(apply_pose7(pose7, pcs), apply_pose7(gt_pose7.to(pose7.dtype), pcs))  # (K, P)
-    return (d < threshold) & valid
+    pcs = part_pcs[valid].to(pose7.dtype)  # real parts only: padded poses may be garbage
+    # (K, V): each ground-truth part is broadcast over the K samples, so its tree is built once.
+    d = chamfer(apply_pose7(pose7[:, valid], pcs), apply_pose7(gt_pose7[valid].to(pose7.dtype), pcs))
+    correct = torch.zeros(pose7.shape[:2], dtype=torch.bool, device=pose7.device)
+    correct[:, valid] = d < threshold
+    return correct
 
 
 def correct_contacts(
@@ -326,6 +438,7 @@ def assembly_metrics(
     valid: torch.Tensor | None = None,
     match_points: int = 128,
     with_diversity: bool = True,
+    cancelled: Callable[[], bool] | None = None,
 ) -> AssemblyMetrics:
     """Score K sampled assemblies of one shape -> AssemblyMetrics.
 
@@ -335,6 +448,8 @@ def assembly_metrics(
     Predictions are first matched to the ground truth inside groups of equivalent parts
     (`match_equivalent_parts`, `match_points` points per part for the cost). `with_diversity`
     also computes the K x K SCD between samples (K (K - 1) / 2 whole-shape chamfers).
+    `cancelled` (None: never) is asked between the steps and before each between-sample chamfer;
+    when it returns True the computation stops with MetricsCancelled (for interactive callers).
     """
     valid = _check_shape_inputs(part_pcs, pred_pose7, valid)
     _check_gt(gt_pose7, part_pcs.shape[0])
@@ -343,17 +458,22 @@ def assembly_metrics(
     pred_pose7 = pred_pose7.to(dtype)
     gt_pose7 = gt_pose7.to(dtype)
 
+    _check_cancelled(cancelled)
     perm = match_equivalent_parts(part_pcs, pred_pose7, gt_pose7, geo_part_ids, valid, match_points)
     matched = gather_poses(pred_pose7, perm)
     contact_correct, n_contacts = correct_contacts(contact_points, matched, valid)
+    _check_cancelled(cancelled)
+    scd = shape_chamfer(part_pcs, matched, gt_pose7, valid)
+    _check_cancelled(cancelled)
+    part_correct = correct_parts(part_pcs, matched, gt_pose7, valid)
     return AssemblyMetrics(
-        scd=shape_chamfer(part_pcs, matched, gt_pose7, valid),
-        part_correct=correct_parts(part_pcs, matched, gt_pose7, valid),
+        scd=scd,
+        part_correct=part_correct,
         contact_correct=contact_correct,
         n_parts=int(valid.sum()),
         n_contacts=n_contacts,
         matched_pose7=matched,
-        scd_between=pairwise_shape_chamfer(part_pcs, matched, valid) if with_diversity else None,
+        scd_between=pairwise_shape_chamfer(part_pcs, matched, valid, cancelled) if with_diversity else None,
     )
 
 

@@ -340,8 +340,8 @@ def test_out_of_range_typed_numbers_are_clamped_and_notified(session):
     assert any("r snr" in title for title, _ in session.notices)
 
 
-def test_viewer_metrics_agree_with_the_metrics_module():
-    from scorepa_viz.app.recording import ShapeTruth, viewer_metrics
+def test_viewer_metrics_wrap_assembly_metrics_on_hand_checked_samples():
+    from scorepa_viz.app.recording import Cancelled, ShapeTruth, viewer_metrics
     from scorepa_viz.geometry import pose6_to_pose7, pose7_to_pose6
     from scorepa_viz.metrics import assembly_metrics, qds_wqds
 
@@ -349,20 +349,47 @@ def test_viewer_metrics_agree_with_the_metrics_module():
     truth = ShapeTruth(torch.from_numpy(rec.part_pcs), torch.from_numpy(rec.part_poses),
                        torch.from_numpy(rec.geo_part_ids).long(), torch.from_numpy(rec.contact_points),
                        torch.ones(4, dtype=torch.bool))
-    gt6 = pose7_to_pose6(truth.gt_pose7)
-    noise = torch.randn(3, 4, 6, generator=torch.Generator().manual_seed(1)) * torch.tensor([0.05] * 3 + [0.1] * 3)
-    pred = pose6_to_pose7(gt6[None] + noise)
-    pred[0] = truth.gt_pose7  # a perfect sample
-    pred[0, [2, 3]] = truth.gt_pose7[[3, 2]]  # ... with its two identical legs swapped
+    gt = truth.gt_pose7
+    pred = gt[None].repeat(4, 1, 1)
+    pred[0, [2, 3]] = gt[[3, 2]]  # perfect, with its two identical legs swapped
+    pred[1, 1, :3] += torch.tensor([0.0, 0.0, 3.0])  # the back thrown far away
+    pred[2, :, :3] += torch.tensor([0.5, 0.0, 0.0])  # the whole chair shifted: every contact intact
+    noise = torch.randn(4, 6, generator=torch.Generator().manual_seed(1)) * torch.tensor([0.05] * 3 + [0.1] * 3)
+    pred[3] = pose6_to_pose7(pose7_to_pose6(gt) + noise)
     scd, pa, ca, qds, wqds = viewer_metrics(truth, pred)
-    ref = assembly_metrics(truth.part_pcs, pred, truth.gt_pose7, truth.geo_part_ids, truth.contact_points, truth.valid)
-    np.testing.assert_allclose(scd, ref.scd.numpy(), rtol=1e-4, atol=1e-7)
+
+    flags = truth.contact_points[..., 0] > 0.5
+    n_contacts = int(flags.sum())
+    with_back = int(flags[1].sum() + flags[:, 1].sum())
+    assert with_back > 0  # (the fixture's only contact is seat-back)
+    assert all(x.dtype == np.float64 and x.shape == (4,) for x in (scd, pa, ca))
+    assert isinstance(qds, float) and isinstance(wqds, float)
+    assert scd[0] == pytest.approx(0.0, abs=1e-9) and pa[0] == 1.0 and ca[0] == 1.0
+    assert scd[1] > 1.0 and pa[1] == 0.75 and ca[1] == pytest.approx(1 - with_back / n_contacts)
+    assert scd[2] > 0.01 and pa[2] == 0.0 and ca[2] == 1.0
+    # The conversion from AssemblyMetrics, on all samples including the noisy one.
+    ref = assembly_metrics(truth.part_pcs, pred, gt, truth.geo_part_ids, truth.contact_points, truth.valid)
+    np.testing.assert_allclose(scd, ref.scd.numpy())
     np.testing.assert_allclose(pa, ref.part_correct.sum(-1).numpy() / 4)
     np.testing.assert_allclose(ca, ref.ca.numpy())
     ref_qds, ref_wqds = qds_wqds(ref.scd_between, ref.ca)
-    assert qds == pytest.approx(float(ref_qds), rel=1e-4, abs=1e-8)
-    assert wqds == pytest.approx(float(ref_wqds), rel=1e-4, abs=1e-8)
-    assert scd[0] == pytest.approx(0.0, abs=1e-9) and pa[0] == 1.0 and ca[0] == 1.0
+    assert (qds, wqds) == pytest.approx((float(ref_qds), float(ref_wqds)))
+    # Sample 0 is the ground truth as a cloud, so D_0j = SCD_j; with sample 1 (CA < tau) out of QDS:
+    d = ref.scd_between.double().numpy()
+    np.testing.assert_allclose(d[0], scd, rtol=1e-6, atol=1e-9)
+    good = [0, 2] + ([3] if ca[3] > 0.5 else [])
+    assert ca[1] <= 0.5 and qds == pytest.approx(d[np.ix_(good, good)].sum() / 16, rel=1e-6)
+
+    with pytest.raises(Cancelled):
+        viewer_metrics(truth, pred, cancelled=lambda: True)
+    calls = []
+
+    def cancel_later() -> bool:  # false at first: cancelled part-way, between two chamfers
+        calls.append(1)
+        return len(calls) > 4
+
+    with pytest.raises(Cancelled):
+        viewer_metrics(truth, pred, cancelled=cancel_later)
 
 
 def test_equivalent_parts_share_a_hue_in_different_shades():

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import pytest
 import torch
@@ -10,9 +10,11 @@ import torch
 from scorepa_viz.geometry import apply_pose7, quaternion_to_matrix
 from scorepa_viz.metrics import (
     AssemblyMetrics,
+    MetricsCancelled,
     MetricTotals,
     assembly_metrics,
     chamfer,
+    pairwise_shape_chamfer,
     qds_wqds,
 )
 
@@ -118,10 +120,49 @@ def test_chamfer_matches_brute_force_and_is_symmetric():
 def test_chunked_chamfer_equals_unchunked():
     gen = torch.Generator().manual_seed(2)
     a, b = torch.randn(3, 101, 3, generator=gen), torch.randn(3, 64, 3, generator=gen)
-    whole = chamfer(a, b, chunk=101)
+    whole = chamfer(a, b, chunk=101, method="dense")
     for chunk in (1, 7, 50):
-        torch.testing.assert_close(chamfer(a, b, chunk=chunk), whole)
+        torch.testing.assert_close(chamfer(a, b, chunk=chunk, method="dense"), whole)
+    torch.testing.assert_close(chamfer(a, b, method="dense"), whole)
     torch.testing.assert_close(chamfer(a, b), whole)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_kdtree_chamfer_equals_dense_with_masks_and_broadcasting(dtype):
+    gen = torch.Generator().manual_seed(5)
+    a = (torch.randn(4, 1, 90, 3, generator=gen) + 2.0).to(dtype)  # broadcast against b's 3
+    b = (torch.randn(3, 70, 3, generator=gen) + 2.0).to(dtype)
+    a_mask = torch.rand(4, 1, 90, generator=gen) > 0.3
+    b_mask = torch.rand(3, 70, generator=gen) > 0.5
+    a_mask[0, 0, :] = False  # an empty cloud gives nan on both paths
+    a = torch.where(a_mask[..., None], a, torch.full_like(a, float("nan")))  # garbage in the padding
+    kd = chamfer(a, b, a_mask, b_mask, method="kdtree")
+    dense = chamfer(a, b, a_mask, b_mask, method="dense")
+    assert kd.shape == dense.shape == (4, 3) and kd.dtype == dense.dtype == dtype
+    assert kd[0].isnan().all() and dense[0].isnan().all()
+    rtol = 1e-10 if dtype == torch.float64 else 1e-5
+    torch.testing.assert_close(kd[1:], dense[1:], rtol=rtol, atol=0.0)
+    torch.testing.assert_close(chamfer(a, b, a_mask, b_mask), kd, equal_nan=True)  # CPU, no grad: "auto" is the KD-tree
+    # Unmasked, against the brute force in float64.
+    x, y = a[1:, 0].nan_to_num(), b  # (3, 90, 3), (3, 70, 3)
+    d = ((x[:, None, :, None].double() - y[None, :, None].double()) ** 2).sum(-1)  # (3, 3, 90, 70)
+    expected = d.amin(-1).mean(-1) + d.amin(-2).mean(-1)
+    torch.testing.assert_close(chamfer(x[:, None], y[None], method="kdtree").double(), expected,
+                               rtol=1e-6 if dtype == torch.float32 else 1e-12, atol=0.0)
+
+
+def test_chamfer_takes_the_dense_differentiable_path_when_grad_is_needed():
+    gen = torch.Generator().manual_seed(6)
+    a = torch.randn(2, 30, 3, generator=gen, requires_grad=True)
+    b = torch.randn(2, 20, 3, generator=gen)
+    d = chamfer(a, b)
+    assert d.requires_grad
+    d.sum().backward()
+    assert a.grad is not None and a.grad.abs().sum() > 0
+    with torch.no_grad():
+        torch.testing.assert_close(chamfer(a, b), d.detach())
+    with pytest.raises(ValueError):
+        chamfer(a, b, method="fast")
 
 
 def test_masked_chamfer_equals_chamfer_of_the_real_points():
@@ -202,6 +243,48 @@ def test_padded_parts_with_garbage_poses_change_nothing():
     assert (m.n_parts, m.n_contacts) == (plain.n_parts, plain.n_contacts)
     torch.testing.assert_close(m.matched_pose7[:, :6], plain.matched_pose7)
     assert totals_of(m) == pytest.approx(totals_of(plain))
+
+
+def test_assembly_metrics_agree_between_the_kdtree_and_the_dense_path():
+    chair = make_chair()
+    gen = torch.Generator().manual_seed(7)
+    pred = chair.gt_pose7 + 0.03 * torch.randn(4, 6, 7, generator=gen)
+    fast = score(chair, pred)
+    # Points that require grad send every chamfer down the dense torch path.
+    dense = score(replace(chair, part_pcs=chair.part_pcs.clone().requires_grad_()), pred)
+    torch.testing.assert_close(fast.scd, dense.scd.detach(), rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(fast.scd_between, dense.scd_between.detach(), rtol=1e-5, atol=1e-7)
+    assert torch.equal(fast.part_correct, dense.part_correct)
+    assert torch.equal(fast.matched_pose7, dense.matched_pose7.detach())
+    assert torch.equal(fast.contact_correct, dense.contact_correct)
+
+
+def test_pairwise_shape_chamfer_matches_the_chamfer_of_each_pair():
+    chair = make_chair()
+    pred = chair.gt_pose7 + 0.03 * torch.randn(4, 6, 7, generator=torch.Generator().manual_seed(8))
+    d = pairwise_shape_chamfer(chair.part_pcs, pred, chair.valid)
+    shapes = apply_pose7(pred, chair.part_pcs).flatten(1, 2)
+    expected = chamfer(shapes[:, None], shapes[None], method="dense")
+    expected.fill_diagonal_(0.0)
+    torch.testing.assert_close(d, expected, rtol=1e-5, atol=1e-7)
+
+
+def test_assembly_metrics_stop_when_cancelled():
+    chair = make_chair()
+    pred = chair.gt_pose7 + 0.03 * torch.randn(3, 6, 7, generator=torch.Generator().manual_seed(9))
+    with pytest.raises(MetricsCancelled):
+        score(chair, pred, cancelled=lambda: True)
+    calls = []
+
+    def after_a_few() -> bool:  # cancelled inside the between-sample chamfers
+        calls.append(1)
+        return len(calls) > 4
+
+    with pytest.raises(MetricsCancelled):
+        score(chair, pred, cancelled=after_a_few)
+    assert len(calls) == 5
+    plain = score(chair, pred)
+    torch.testing.assert_close(score(chair, pred, cancelled=lambda: False).scd_between, plain.scd_between)
 
 
 # ---------------------------------------------------------------- minimum matching and totals

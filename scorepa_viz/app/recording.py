@@ -13,10 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
-from ..geometry import apply_pose7, pose6_to_pose7
-from ..metrics import PA_THRESHOLD, correct_contacts, gather_poses, match_equivalent_parts, qds_wqds
+from ..geometry import pose6_to_pose7
+from ..metrics import MetricsCancelled, assembly_metrics, qds_wqds, shape_chamfer
 from ..samplers import SamplerConfig, Step
 
 PHASE_LABELS = {
@@ -133,53 +132,22 @@ class Cancelled(Exception):
     """A newer request superseded the metrics being computed."""
 
 
-def _kd_chamfer(a: np.ndarray, b: np.ndarray, tree_a: cKDTree | None = None, tree_b: cKDTree | None = None) -> float:
-    """`metrics.chamfer` of clouds a (N, 3), b (M, 3): mean squared NN distance a->b plus b->a."""
-    d_ab = (tree_b or cKDTree(b)).query(a)[0]
-    d_ba = (tree_a or cKDTree(a)).query(b)[0]
-    return float((d_ab**2).mean() + (d_ba**2).mean())
-
-
 def viewer_metrics(truth: ShapeTruth, pose7: torch.Tensor, cancelled=lambda: False
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
     """SCD, PA and CA per sample and QDS, WQDS of K poses (K, P, 7) -> (scd (K,), pa (K,), ca (K,), qds, wqds).
 
-    The definitions of `scorepa_viz.metrics.assembly_metrics` (its equivalent-part matching, contact
-    test and QDS are called as they are), but every chamfer goes through a KD-tree: the dense
-    N x M form takes ~1 s per pair of 10k-point shapes on a CPU, which would stall the viewer for
-    a minute at K = 10. Raises Cancelled when `cancelled()` turns true between two chamfers.
+    `scorepa_viz.metrics.assembly_metrics` (with diversity) and `qds_wqds`, as numpy float64 and
+    floats; pa is the fraction of real parts placed correctly. Raises Cancelled when `cancelled()`
+    turns true part-way (assembly_metrics asks it between steps and between-sample chamfers).
     """
-    pcs = truth.part_pcs
-    valid = truth.valid.bool()
-    pose7 = pose7.to(pcs.dtype)
-    perm = match_equivalent_parts(pcs, pose7, truth.gt_pose7, truth.geo_part_ids, valid)
-    matched = gather_poses(pose7, perm)
-    placed = apply_pose7(matched, pcs)[:, valid].double().numpy()  # (K, V, N, 3), real parts only
-    gt = apply_pose7(truth.gt_pose7, pcs)[valid].double().numpy()  # (V, N, 3)
-    K, V = placed.shape[:2]
-    shapes = placed.reshape(K, -1, 3)
-    gt_shape = gt.reshape(-1, 3)
-    gt_tree = cKDTree(gt_shape)
-    trees = [cKDTree(x) for x in shapes]
-    scd = np.zeros(K)
-    part_ok = np.zeros((K, V), dtype=bool)
-    part_trees = [cKDTree(g) for g in gt]
-    for k in range(K):
-        if cancelled():
-            raise Cancelled
-        scd[k] = _kd_chamfer(shapes[k], gt_shape, trees[k], gt_tree)
-        part_ok[k] = [_kd_chamfer(placed[k, v], gt[v], tree_b=part_trees[v]) < PA_THRESHOLD for v in range(V)]
-    contact_correct, n_contacts = correct_contacts(truth.contact_points, matched, valid)
-    # No contacts: nothing can be misconnected, CA 1 (as AssemblyMetrics.ca).
-    ca = (contact_correct.double() / n_contacts).numpy() if n_contacts else np.ones(K)
-    between = np.zeros((K, K))
-    for i in range(K):
-        for j in range(i + 1, K):
-            if cancelled():
-                raise Cancelled
-            between[i, j] = between[j, i] = _kd_chamfer(shapes[i], shapes[j], trees[i], trees[j])
-    qds, wqds = qds_wqds(torch.from_numpy(between), torch.from_numpy(ca))
-    return scd, part_ok.sum(-1) / max(V, 1), ca, float(qds), float(wqds)
+    try:
+        m = assembly_metrics(truth.part_pcs, pose7, truth.gt_pose7, truth.geo_part_ids, truth.contact_points,
+                             truth.valid, cancelled=cancelled)
+    except MetricsCancelled:
+        raise Cancelled from None
+    qds, wqds = qds_wqds(m.scd_between, m.ca)
+    pa = m.part_correct.sum(-1).double() / max(m.n_parts, 1)
+    return m.scd.double().numpy(), pa.numpy(), m.ca.double().numpy(), float(qds), float(wqds)
 
 
 def quick_scd(truth: ShapeTruth, pose7: torch.Tensor, points: int) -> np.ndarray:
@@ -189,12 +157,8 @@ def quick_scd(truth: ShapeTruth, pose7: torch.Tensor, points: int) -> np.ndarray
     clouds) swap poses, so the matching is skipped; with near-identical equivalents it is a close
     approximation, and the curve's last point is the exact value anyway.
     """
-    valid = truth.valid.bool()
-    pcs = truth.part_pcs[valid, :points]
-    placed = apply_pose7(pose7.to(pcs.dtype)[:, valid], pcs).double().numpy()  # (K, V, n, 3)
-    gt = apply_pose7(truth.gt_pose7[valid], pcs).double().numpy().reshape(-1, 3)
-    gt_tree = cKDTree(gt)
-    return np.array([_kd_chamfer(x.reshape(-1, 3), gt, tree_b=gt_tree) for x in placed])
+    pcs = truth.part_pcs[:, :points]
+    return shape_chamfer(pcs, pose7.to(pcs.dtype), truth.gt_pose7.to(pcs.dtype), truth.valid).double().numpy()
 
 
 def curve_frames(n_frames: int, count: int = 30) -> np.ndarray:
