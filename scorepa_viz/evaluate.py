@@ -99,7 +99,8 @@ def format_table(results: list[dict]) -> str:
 def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: Optional[Path] = None,
              bglobal_checkpoint: Optional[Path] = None, data: Optional[Path] = None, samples: int = 10,
              sampler_sweep: bool = False, shapes: Optional[int] = None, seed: int = 0,
-             json_out: Optional[Path] = None, threads: Optional[int] = None) -> None:
+             json_out: Optional[Path] = None, threads: Optional[int] = None,
+             methods: Optional[tuple[str, ...]] = None) -> None:
     """Evaluate on the fixed test split: Table 1 form (Score-PA FPC-300 and B-Global), or Table 2 (--sampler-sweep).
 
     Args:
@@ -113,6 +114,7 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
         seed: sampling seed.
         json_out: write every number and the exact settings here.
         threads: torch CPU threads.
+        methods: run only these rows (e.g. fpc-300 b-global pc-300); default: all rows of the form.
     """
     if threads:
         torch.set_num_threads(threads)
@@ -124,18 +126,24 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
     loaded = load_checkpoint(ckpt, category=category, kind="score")
     _check_part_count(file, loaded.model, data)
     results = []
-    methods = table2_methods(category) if sampler_sweep else table1_methods(category)
-    for method in methods:
-        results.append(evaluate_method(loaded.model, file, method, samples, seed, shapes))
+    rows = table2_methods(category) if sampler_sweep else table1_methods(category)
+    known = [m.name for m in rows] + ([] if sampler_sweep else ["b-global"])
+    unknown = sorted(set(methods or ()) - set(known))
+    if unknown:
+        raise ValueError(f"unknown method(s) {', '.join(unknown)} for this form; choose from {', '.join(known)}")
+    wanted = lambda name: methods is None or name in methods  # noqa: E731
+    for method in rows:
+        if wanted(method.name):
+            results.append(evaluate_method(loaded.model, file, method, samples, seed, shapes))
     bg_path = bglobal_checkpoint or default_checkpoint(category, "bglobal")
-    if not sampler_sweep and (bglobal_checkpoint or bg_path.exists()):
+    if not sampler_sweep and wanted("b-global") and (bglobal_checkpoint or bg_path.exists()):
         bg = load_checkpoint(bg_path, category=category, kind="bglobal")
         results.append(evaluate_method(bg.model, file, Method("b-global", None), 1, seed, shapes))
     print(format_table(results))
     if json_out:
         settings = {"category": category, "data": str(data), "checkpoint": str(ckpt),
                     "bglobal_checkpoint": str(bg_path) if any(r["method"] == "b-global" for r in results) else None,
-                    "samples": samples, "seed": seed, "shapes": results[0]["shapes"],
+                    "samples": samples, "seed": seed, "shapes": results[0]["shapes"] if results else 0,
                     "threads": torch.get_num_threads(), "diversity_points_per_part": DIVERSITY_POINTS,
                     "form": "table2" if sampler_sweep else "table1"}
         Path(json_out).parent.mkdir(parents=True, exist_ok=True)
