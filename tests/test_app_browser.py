@@ -7,7 +7,6 @@ The server runs in this process on 127.0.0.1, so the tests can look at the sessi
 from __future__ import annotations
 
 import io
-import os
 import time
 from pathlib import Path
 
@@ -15,29 +14,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from browser_util import TIMEOUT_MS, launch, wait_until
 from scorepa_viz.app import start_viewer
 from scorepa_viz.samplers import SamplerConfig
 from test_app_server import tiny_resources
-
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--no-first-run"]
-TIMEOUT_MS = 60_000  # software WebGL on two shared cores is slow to start
-
-
-def launch(playwright, profile: Path):
-    """A fresh headless chromium (own profile dir) with a 1280 x 800 page size."""
-    assert os.path.exists(CHROMIUM), f"Debian chromium is required at {CHROMIUM} (apt-get install chromium)"
-    return playwright.chromium.launch_persistent_context(
-        str(profile), executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS,
-        viewport={"width": 1280, "height": 800})
-
-
-def wait_until(condition, timeout: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, "timed out waiting for the server to see the browser's change"
-        time.sleep(0.05)
 
 
 def type_number(page, label: str, value: str) -> None:

@@ -15,6 +15,7 @@ REFERENCE_OPTIONS = ("ground truth", "input parts", "both", "none")
 DRAW_OPTIONS = ("meshes", "point clouds")
 POSE_OPTIONS = ("noise-free mean x̄", "with noise x")
 MAX_SAMPLES = 10
+RECORD_SIZES = ("browser window", "1280x720", "1920x1080", "640x360")  # video sizes offered by Record
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,8 @@ KNOBS = {
     "speed": Knob("Playback (steps/s)", 1, 500, True),
     "trace_len": Knob("Trace length", 2, 60, True),
     "arrow_scale": Knob("Arrow scale", 0.01, 10.0, False),
+    "record_every": Knob("Every n-th update", 1, 100, True),
+    "record_fps": Knob("Video fps", 1, 60, True),
 }
 
 
@@ -96,6 +99,21 @@ class Panels:
             self.gui_play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, disabled=True)
             self.gui_loop = gui.add_checkbox("Loop", True)
             self.gui_speed = gui.add_slider(KNOBS["speed"].label, min=1, max=500, step=1, initial_value=60)
+
+        with gui.add_folder("Record", expand_by_default=False):
+            # Wired up in record.py (Recorder): a video or a standalone replay of the run on the timeline.
+            self.gui_record_every = self._number(gui, "record_every", 2, 1)
+            self.gui_record_fps = self._number(gui, "record_fps", 30, 1)
+            self.gui_record_format = gui.add_dropdown("Video format", ("mp4", "gif"), initial_value="mp4")
+            self.gui_record_size = gui.add_dropdown("Video size", RECORD_SIZES, initial_value=RECORD_SIZES[0])
+            self.gui_record = gui.add_button("Record video", icon=viser.Icon.VIDEO,
+                                             hint="Render every n-th update of this run in this tab, captioned with "
+                                                  "step, phase and σ(t); saved under recordings/ and downloaded")
+            self.gui_export_replay = gui.add_button("Export replay", icon=viser.Icon.FILE_EXPORT,
+                                                    hint="A folder that plays this run back in any browser, no Python "
+                                                         "needed (viser's client + a .viser recording), downloaded as a zip")
+            self.gui_record_progress = gui.add_progress_bar(0.0)
+            self.gui_record_status = gui.add_markdown("Sample first, then record the run.")
 
         with gui.add_folder("Teaching aids"):
             self.gui_poses = gui.add_dropdown("Poses shown", POSE_OPTIONS, initial_value=POSE_OPTIONS[0])

@@ -2,7 +2,9 @@
 
 Threads. GUI callbacks run on viser's thread pool. Sampling runs in one background thread per session
 (`scorepa-sample-*`) and replay in another (`scorepa-play-*`); starting either first cancels and joins
-whatever runs, under `_control`, so a session never has two loops. The worker records every update and
+whatever runs, under `_control`, so a session never has two loops. A task (recording a video,
+exporting a replay: `run_task`, `scorepa-record-*`) runs over the finished run; sampling, loading a
+shape or closing the tab cancels and joins it. The worker records every update and
 streams at most `max_fps` frames a second (intermediate frames are dropped to the socket, never to the
 recording); each frame is sent inside one `atomic()` block so the browser never shows half a step.
 Queuing a viser message never blocks, so the Python side never waits for the browser.
@@ -34,6 +36,7 @@ from ..model import Condition, ScoreNet
 from ..samplers import SamplerConfig, default_snr, initial_state, sample_steps
 from . import scene as sc
 from .panels import DRAW_OPTIONS, KNOBS, POSE_OPTIONS, Panels
+from .record import Recorder
 from .recording import Cancelled, Recording, RunScores, ShapeTruth, curve_frames, format_scores, score_recording
 
 LANE_RGB = ("rgb(31,119,180)", "rgb(214,39,40)")  # SCD-plot colour families: lane 0 blue-ish, lane 1 red-ish
@@ -140,6 +143,8 @@ class Session:
         self._cancel = threading.Event()
         self._player: threading.Thread | None = None
         self._play_cancel = threading.Event()
+        self._task: threading.Thread | None = None
+        self._task_cancel = threading.Event()
         self._rng = random.Random()
         self.closed = False
 
@@ -168,6 +173,7 @@ class Session:
                              defaults=defaults, k=res.default_k, has_meshes=has_meshes,
                              has_bglobal=res.bglobal is not None)
         self._wire()
+        self.recorder = Recorder(self)  # the Record folder's buttons
         self.load_shape(0)
 
     # -- public actions --------------------------------------------------------------------------
@@ -273,7 +279,7 @@ class Session:
             if self._player is not None and self._player.is_alive():
                 self._stop_player()
                 return
-            if not self.recordings or self.sampling:
+            if not self.recordings or self.sampling or self.busy:
                 return
             if self.frame >= self.num_frames - 1:
                 self.show_frame(0)
@@ -283,6 +289,66 @@ class Session:
             self.panels.gui_play.label = "Pause"
             self.panels.gui_play.icon = viser.Icon.PLAYER_PAUSE
             self._player.start()
+
+    # -- tasks over a finished run (record.py, replay.py) --------------------------------------------
+    @property
+    def busy(self) -> bool:
+        """Whether a task (a video being recorded, a replay being exported) is running."""
+        return self._task is not None and self._task.is_alive()
+
+    def run_task(self, fn, name: str = "record") -> bool:
+        """Run `fn(cancel: threading.Event)` in a background thread over the recorded run.
+
+        Stops replay first. Refused (False) without a recorded run, while sampling, or while another
+        task runs. Sampling, loading a shape or closing the session sets `cancel` and joins the thread.
+        """
+        with self._control:
+            if self.closed or not self.recordings or self.sampling or self.busy:
+                return False
+            self._stop_player()
+            self._task_cancel = threading.Event()
+            self._task = threading.Thread(target=fn, args=(self._task_cancel,), daemon=True,
+                                          name=f"scorepa-{name}-{id(self):x}")
+            self._task.start()
+            return True
+
+    def render_frame(self, frame: int, height: int, width: int, camera: tuple | None = None,
+                     timeout: float = 30.0) -> np.ndarray:
+        """Show recorded `frame` and return this tab's render of exactly it: (height, width, 3) uint8 RGB.
+
+        camera: (wxyz, position, fov radians) to render from, else the tab's current view. The drawing
+        lock is held from drawing to the returned pixels, so scrubbing or replay cannot move the scene
+        in between; the render request follows the frame's atomic batch on the same socket, and
+        viser's client applies a batch before rendering.
+        """
+        if not isinstance(self.target, viser.ClientHandle):
+            raise RuntimeError("rendering needs a browser tab: this session is not a client's")
+        pose = {} if camera is None else dict(wxyz=camera[0], position=camera[1], fov=camera[2])
+        with self._draw:
+            self.show_frame(frame)
+            return self.target.get_render(height, width, timeout=timeout, **pose)
+
+    def adopt_run(self, other: "Session") -> None:
+        """Show `other`'s run here: its shape, display settings, recordings and scores (to export a replay)."""
+        with self._control:
+            self._stop_threads()
+            p, q = self.panels, other.panels
+            for name in ("gui_reference", "gui_draw_as", "gui_bglobal", "gui_poses", "gui_traces",
+                         "gui_trace_len", "gui_arrows", "gui_arrow_scale", "gui_k"):
+                self._set_quietly(getattr(p, name), getattr(q, name).value)
+            recs, scores = list(other.recordings), list(other.scores)
+            if other.shape is None or not recs:
+                raise ValueError("nothing to show: the other session has no recorded run")
+            with self._draw, self.target.atomic():
+                self.shape = other.shape
+                self._clear_lanes()
+                self._build_refs()
+                self._ensure_lanes(_Job(self.shape, recs[0].x.shape[1], 0, tuple((r.name, r.config) for r in recs)))
+                self.recordings, self.scores = recs, scores
+                if scores:
+                    self._show_scores(scores[0].curve_frames)
+                self._prepare_timeline(running=False)
+        self.show_frame(other.frame)
 
     def notify(self, title: str, body: str, error: bool = False) -> None:
         """A notification in the browser (every client, for a server-level session) and in the log."""
@@ -436,7 +502,15 @@ class Session:
             self._player.join(timeout=5.0)
         self._player = None
 
+    def _stop_task(self) -> None:
+        self._task_cancel.set()
+        task = self._task
+        if task is not None and task is not threading.current_thread():
+            task.join(timeout=40.0)  # it checks `cancel` between frames; a render times out at 30 s
+        self._task = None
+
     def _stop_threads(self) -> None:
+        self._stop_task()
         self._stop_player()
         self._cancel.set()
         worker = self._worker

@@ -1,0 +1,219 @@
+"""Replays that need no Python: a sampling run as a viser scene recording, played by viser's own client.
+
+An exported folder is self-contained and can be put on any static web host:
+
+    out_dir/index.html        viser's client build (copied from the installed viser package)
+    out_dir/recording.viser   the run: every shown update as one timed batch of pose updates
+    out_dir/play.html         opens index.html?playbackPath=recording.viser
+    out_dir/README.txt        how to serve it
+
+The recording is made on a private, client-less viser server: a Session there adopts the run and
+steps through it, and viser's scene serializer records what it draws (`insert_sleep` between frames).
+Its GUI is not serialized, so a label in the scene carries the caption (step, phase, σ(t)).
+Browsers refuse `fetch` from file:// pages, so the folder must be served over http:
+`scorepa-viz replay DIR` does that on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+import math
+import os
+import shutil
+import tempfile
+import threading
+import time
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import TYPE_CHECKING, Callable
+from urllib.parse import quote
+
+import tyro
+import viser
+
+from . import scene as sc
+from .recording import Cancelled
+from .video import caption, frame_indices
+
+if TYPE_CHECKING:
+    from .session import Session
+
+REPLAY_FILE = "recording.viser"
+PLAY_HTML = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>Score-PA replay</title>
+<meta http-equiv="refresh" content="0; url=index.html?playbackPath={file}">
+</head><body><p>Opening the replay… <a href="index.html?playbackPath={file}">click here</a> if nothing happens.
+It must be served over http (e.g. <code>scorepa-viz replay .</code> or <code>python -m http.server</code>
+in this folder); browsers do not load it from a file:// address.</p></body></html>
+"""
+README = """Score-PA sampling replay ({title})
+
+Played back by viser's own web client (viser {version}); no Python needed to watch it.
+
+  index.html        viser's client
+  {file}  the recorded scene ({frames} frames at {fps:g} fps)
+  play.html         opens index.html?playbackPath={file}
+
+Put this folder on any static web host and open play.html, or serve it locally:
+  scorepa-viz replay .          (or: python -m http.server, then open /play.html)
+Browsers will not load the recording from a file:// address.
+"""
+
+
+def client_build() -> Path:
+    """The installed viser's built web client (a folder holding index.html)."""
+    build = Path(viser.__file__).parent / "client" / "build"
+    if not (build / "index.html").exists():
+        raise RuntimeError(f"viser's client build is missing at {build}; reinstall viser")
+    return build
+
+
+def write_replay_dir(data: bytes, out_dir: str | os.PathLike, title: str = "", frames: int = 0,
+                     fps: float = 30.0) -> Path:
+    """Write a serialized .viser recording with viser's client beside it into `out_dir`; returns it."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(client_build(), out, dirs_exist_ok=True)
+    (out / REPLAY_FILE).write_bytes(data)
+    (out / "play.html").write_text(PLAY_HTML.format(file=REPLAY_FILE), encoding="utf-8")
+    (out / "README.txt").write_text(README.format(title=title, version=viser.__version__, file=REPLAY_FILE,
+                                                  frames=frames, fps=fps), encoding="utf-8")
+    return out
+
+
+def private_server() -> viser.ViserServer:
+    """A viser server on 127.0.0.1 (a free port) for drawing without clients; +y up, as the viewer."""
+    with contextlib.redirect_stdout(io.StringIO()):  # viser prints its URL banner even when not verbose
+        server = viser.ViserServer(host="127.0.0.1", port=0, label="Score-PA replay", verbose=False)
+    server.scene.set_up_direction("+y")
+    return server
+
+
+def export_replay(session: "Session", out_dir: str | os.PathLike, every: int = 1, fps: float = 30.0,
+                  hold_s: float = 1.5, cancel: Callable[[], bool] = lambda: False,
+                  on_progress: Callable[[int, int], None] | None = None) -> Path:
+    """Export the session's run (every `every`-th update and the last, at `fps`) as a replay folder.
+
+    The scene is the session's: same shape, samples, references and teaching aids; for a client
+    session, its current camera view. The last frame is held `hold_s` seconds before the player
+    loops. Raises ValueError without a recorded run, Cancelled when `cancel()` turns true.
+    """
+    from .record import run_title, video_framing
+    from .session import Resources, Session
+
+    if not session.recordings or session.shape is None:
+        raise ValueError("nothing to export yet: sample first")
+    if fps <= 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    recs = list(session.recordings)
+    frames = frame_indices(session.num_frames, every)
+    title = run_title(session)
+    res = session.res
+    # Only this shape: the private session's constructor prepares shape 0, which is then this one.
+    one = Resources(res.category, [session.shape.record], res.model, res.model_label, res.bglobal,
+                    max_fps=res.max_fps, default_k=res.default_k)
+    server = private_server()
+    player = None
+    try:
+        player = Session(server, one)
+        player.adopt_run(session)
+        if isinstance(session.target, viser.ClientHandle):  # the view the user (or the video) has
+            cam = session.target.camera
+            position, look_at = cam.position, cam.look_at
+        else:
+            position, look_at = video_framing(session, 16 / 9, math.radians(75.0))
+        server.initial_camera.position = position
+        server.initial_camera.look_at = look_at
+        K = recs[0].x.shape[1]
+        above = ((K - 1) * sc.SPACING / 2, session.shape.label_y + 0.8, 0.0)  # over the middle of the samples
+        label = server.scene.add_label("/replay/caption", "", position=above, anchor="bottom-center",
+                                       font_screen_scale=1.1)
+
+        def show(f: int) -> None:
+            with server.atomic():
+                player.show_frame(f)
+                cap = caption(recs, f, title)
+                label.text = "\n".join((cap.title,) + cap.lines)
+
+        show(int(frames[0]))
+        serializer = server.get_scene_serializer()  # snapshot of the scene at the first frame, then every change
+        for n, f in enumerate(frames):
+            if cancel():
+                raise Cancelled  # the private server, and the serializer with it, stops below
+            show(int(f))
+            serializer.insert_sleep(1.0 / fps)
+            if on_progress is not None:
+                on_progress(n + 1, len(frames))
+        serializer.insert_sleep(hold_s)
+        data = serializer.serialize()
+    finally:
+        if player is not None:
+            player.close()
+        server.stop()
+    return write_replay_dir(data, out_dir, title, len(frames), fps)
+
+
+# -- serving --------------------------------------------------------------------------------------
+class _QuietHandler(SimpleHTTPRequestHandler):
+    def log_message(self, format, *args) -> None:  # noqa: A002 (the base class's name)
+        pass
+
+
+def serve_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 0
+                 ) -> tuple[ThreadingHTTPServer, str]:
+    """Serve a replay folder, or a single .viser file (with viser's client), in a background thread.
+
+    Returns (the http server: call .shutdown() to stop it, the URL that plays the recording).
+    Raises FileNotFoundError when there is no recording to serve.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    if path.is_dir():
+        candidates = [path / REPLAY_FILE] if (path / REPLAY_FILE).exists() else sorted(path.glob("*.viser"))
+        if not candidates:
+            raise FileNotFoundError(f"{path}: no .viser recording in this folder")
+        root, name = path, candidates[0].name
+        if not (root / "index.html").exists():  # a bare folder of recordings: borrow the client
+            root = _with_client(candidates[0])
+    else:
+        if path.suffix != ".viser":
+            raise ValueError(f"{path}: expected a .viser recording or a replay folder")
+        root, name = _with_client(path), path.name
+    handler = functools.partial(_QuietHandler, directory=str(root))
+    httpd = ThreadingHTTPServer((host, port), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True, name="scorepa-replay-http").start()
+    shown = "localhost" if host in ("0.0.0.0", "::") else host
+    return httpd, f"http://{shown}:{httpd.server_address[1]}/index.html?playbackPath={quote(name)}"
+
+
+def _with_client(recording: Path) -> Path:
+    """A temporary folder with viser's client and a copy of `recording` (removed at exit)."""
+    import atexit
+
+    root = Path(tempfile.mkdtemp(prefix="scorepa-replay-"))
+    atexit.register(shutil.rmtree, root, ignore_errors=True)
+    shutil.copytree(client_build(), root, dirs_exist_ok=True)
+    shutil.copyfile(recording, root / recording.name)
+    return root
+
+
+def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127.0.0.1") -> None:
+    """Serve an exported replay folder (or a .viser file) locally and print the URL that plays it.
+
+    Args:
+        path: a folder written by `scorepa-viz record --replay-out` or the viewer's Export replay, or a .viser file.
+        port: the port to serve on (0: a free one).
+        host: the address to serve on (127.0.0.1: this machine only).
+    """
+    httpd, url = serve_replay(path, host, port)
+    print(f"serving {path} — open {url}  (Ctrl-C to stop)", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        httpd.shutdown()
