@@ -24,7 +24,6 @@ import os
 import shutil
 import tempfile
 import threading
-import time
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
@@ -210,10 +209,9 @@ def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127
     """
     httpd, url = serve_replay(path, host, port)
     print(f"serving {path} — open {url}  (Ctrl-C to stop)", flush=True)
+    from .server import wait_for_interrupt
+
     try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
+        wait_for_interrupt()
     finally:
         httpd.shutdown()

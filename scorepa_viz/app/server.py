@@ -152,10 +152,16 @@ def run_viewer(
     if not block:
         return viewer
     try:
+        wait_for_interrupt()
+    finally:
+        viewer.stop()
+    return viewer
+
+
+def wait_for_interrupt() -> None:
+    """Block the main thread until Ctrl-C (servers run in their own threads)."""
+    try:
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
         pass
-    finally:
-        viewer.stop()
-    return viewer
