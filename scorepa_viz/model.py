@@ -137,7 +137,8 @@ class Condition:
     instance: torch.Tensor
     valid: torch.Tensor
     cond_terms: list[torch.Tensor]  # per layer (B, P, 2H): [centre | neighbour] terms of the static inputs + bias
-    layer_weights: list[tuple[torch.Tensor, torch.Tensor]]  # per layer (F, 2H) for h and for the time embedding
+    layer_weights: list[torch.Tensor]  # per layer (F, 2H): h -> [centre | neighbour]
+    time_weight: torch.Tensor  # (F, L * 2H): the time embedding's terms of all L layers in one matmul
     all_valid: bool = False  # no padding: masking can be skipped
 
     def subset(self, rows: torch.Tensor, max_parts: int) -> "Condition":
@@ -145,13 +146,13 @@ class Condition:
         sel = lambda x: x[rows, :max_parts]  # noqa: E731
         valid = sel(self.valid)
         return Condition(sel(self.part_feat), sel(self.instance), valid, [sel(c) for c in self.cond_terms],
-                         self.layer_weights, bool(valid.all()))
+                         self.layer_weights, self.time_weight, bool(valid.all()))
 
     def repeat(self, k: int) -> "Condition":
         """Repeat each shape k times along the batch: (B, ...) -> (B * k, ...), shape-major."""
         rep = lambda x: x.repeat_interleave(k, dim=0)  # noqa: E731
         return Condition(rep(self.part_feat), rep(self.instance), rep(self.valid),
-                         [rep(c) for c in self.cond_terms], self.layer_weights, self.all_valid)
+                         [rep(c) for c in self.cond_terms], self.layer_weights, self.time_weight, self.all_valid)
 
 
 class ScoreNet(nn.Module):
@@ -190,14 +191,15 @@ class ScoreNet(nn.Module):
         """Condition from precomputed part features (B, P, F)."""
         F, I = self.config.feat_len, self.config.instance_dim
         static = torch.cat([part_feat, instance], dim=-1)  # (B, P, F + I)
-        terms, weights = [], []
+        terms, weights, time_weights = [], [], []
         for conv in self.convs:
             w_h, w_t, w_s = conv.split_weights((F, F, F + I))  # inputs: [h, time embedding, static]
             bias = torch.cat([conv.lin1.bias, torch.zeros_like(conv.lin1.bias)])  # the bias belongs to the centre term
             terms.append(static @ w_s + bias)
-            weights.append((w_h, w_t))
+            weights.append(w_h)
+            time_weights.append(w_t)
         valid = valid.bool()
-        return Condition(part_feat, instance, valid, terms, weights, bool(valid.all()))
+        return Condition(part_feat, instance, valid, terms, weights, torch.cat(time_weights, dim=1), bool(valid.all()))
 
     # -- score ---------------------------------------------------------------------------------
     def score(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
@@ -206,10 +208,12 @@ class ScoreNet(nn.Module):
         temb = temb * torch.sigmoid(temb)  # swish
         h = self.pose_encoder(poses)  # (B, P, F)
         mask = None if cond.all_valid else cond.valid
+        # The time embedding is shared by a shape's parts: its terms for every layer in one matmul.
+        t_terms = (temb @ cond.time_weight).chunk(len(self.convs), dim=-1)  # L x (B, 2H)
         for k, conv in enumerate(self.convs):
-            w_h, w_t = cond.layer_weights[k]
-            # One matmul gives both per-node terms; the time embedding is shared by a shape's parts.
-            terms = h @ w_h + cond.cond_terms[k] + (temb @ w_t)[:, None, :]  # (B, P, 2H)
+            # One matmul gives both per-node terms of h.
+            terms = torch.addmm(cond.cond_terms[k].flatten(0, 1), h.flatten(0, 1), cond.layer_weights[k])
+            terms = terms.view(h.shape[0], h.shape[1], -1) + t_terms[k][:, None, :]  # (B, P, 2H)
             centre, neigh = terms.chunk(2, dim=-1)
             h = conv.aggregate(centre, neigh, mask)
             if k < len(self.convs) - 1:
