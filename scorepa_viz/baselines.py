@@ -5,7 +5,7 @@ PointNet part feature + max-pooled global feature + instance one-hot -> MLP -> 7
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -13,26 +13,15 @@ from scipy.optimize import linear_sum_assignment
 from torch import nn
 
 from .geometry import quaternion_to_matrix
-from .model import PointNetEncoder
+from .model import NetConfig, PointNetEncoder
 
 
 @dataclass(frozen=True)
-class BGlobalConfig:
+class BGlobalConfig(NetConfig):
     feat_len: int = 256
     pointnet_channels: tuple[int, ...] = (64, 64, 64, 128, 1024)
     instance_dim: int = 20
     encoder_points: int = 1000
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["pointnet_channels"] = list(self.pointnet_channels)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "BGlobalConfig":
-        d = dict(d)
-        d["pointnet_channels"] = tuple(d["pointnet_channels"])
-        return cls(**d)
 
 
 class BGlobal(nn.Module):

@@ -19,8 +19,23 @@ from torch import nn
 from .sde import VESDE
 
 
+class NetConfig:
+    """JSON round trip for the network-size dataclasses (tuples are stored as lists)."""
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["pointnet_channels"] = list(self.pointnet_channels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict):
+        d = dict(d)
+        d["pointnet_channels"] = tuple(d["pointnet_channels"])
+        return cls(**d)
+
+
 @dataclass(frozen=True)
-class ModelConfig:
+class ModelConfig(NetConfig):
     """Sizes of the score network. Defaults are the paper-sized network."""
 
     feat_len: int = 256  # official `feat_len`: part feature, pose code, time code and hidden width
@@ -29,17 +44,6 @@ class ModelConfig:
     num_edgeconv: int = 3
     fourier_scale: float = 30.0  # Song et al.'s Gaussian Fourier features scale
     encoder_points: int = 1000  # points per part seen by the encoder (a CPU model may use fewer)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["pointnet_channels"] = list(self.pointnet_channels)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "ModelConfig":
-        d = dict(d)
-        d["pointnet_channels"] = tuple(d["pointnet_channels"])
-        return cls(**d)
 
 
 class PointNetEncoder(nn.Module):

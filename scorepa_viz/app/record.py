@@ -159,23 +159,16 @@ class Recorder:
         size = self._size()
         path = recordings_dir() / f"{run_stem(s)}.{fmt}" if s.recordings else None
 
-        def task(cancel) -> None:
-            try:
-                self._status(f"rendering {len(frame_indices(s.num_frames, every))} frames…", 0.0)
-                capture_video(s, path, every, fps, size, fmt, cancel=cancel.is_set, on_progress=self._progress)
-                data = path.read_bytes()
-                s.target.send_file_download(path.name, data, save_immediately=True)
-                self.last_path = path
-                self._status(f"saved `{_shown(path)}` ({len(data) / 1e6:.1f} MB, {size[0]}×{size[1]}) "
-                             f"and sent it to your browser", 100.0)
-            except Cancelled:
-                self._status("recording cancelled", 0.0)
-            except Exception as e:
-                traceback.print_exc()
-                self._status(f"recording failed: {e}", 0.0)
-                s.notify("Recording failed", f"{type(e).__name__}: {e}", error=True)
+        def work(cancel) -> None:
+            self._status(f"rendering {len(frame_indices(s.num_frames, every))} frames…", 0.0)
+            capture_video(s, path, every, fps, size, fmt, cancel=cancel.is_set, on_progress=self._progress)
+            data = path.read_bytes()
+            s.target.send_file_download(path.name, data, save_immediately=True)
+            self.last_path = path
+            self._status(f"saved `{_shown(path)}` ({len(data) / 1e6:.1f} MB, {size[0]}×{size[1]}) "
+                         f"and sent it to your browser", 100.0)
 
-        return self._start(task, "record")
+        return self._start(self._guarded(work, "recording", "Recording"), "record")
 
     def export_replay(self) -> bool:
         """Start exporting the run as a standalone replay folder (zipped to the browser); False when it can't."""
@@ -185,25 +178,33 @@ class Recorder:
         every, fps = self._every_fps()
         out = recordings_dir() / f"{run_stem(s)}_replay" if s.recordings else None
 
-        def task(cancel) -> None:
-            try:
-                self._status("exporting the replay…", 0.0)
-                export_replay(s, out, every=every, fps=fps, cancel=cancel.is_set, on_progress=self._progress)
-                data = zip_folder(out)
-                s.target.send_file_download(f"{out.name}.zip", data, save_immediately=True)
-                self.last_path = out
-                self._status(f"saved `{_shown(out)}/` and sent it to your browser as a zip ({len(data) / 1e6:.1f} MB); "
-                             f"serve it with `scorepa-viz replay {_shown(out)}`", 100.0)
-            except Cancelled:
-                self._status("export cancelled", 0.0)
-            except Exception as e:
-                traceback.print_exc()
-                self._status(f"export failed: {e}", 0.0)
-                s.notify("Export failed", f"{type(e).__name__}: {e}", error=True)
+        def work(cancel) -> None:
+            self._status("exporting the replay…", 0.0)
+            export_replay(s, out, every=every, fps=fps, cancel=cancel.is_set, on_progress=self._progress)
+            data = zip_folder(out)
+            s.target.send_file_download(f"{out.name}.zip", data, save_immediately=True)
+            self.last_path = out
+            self._status(f"saved `{_shown(out)}/` and sent it to your browser as a zip ({len(data) / 1e6:.1f} MB); "
+                         f"serve it with `scorepa-viz replay {_shown(out)}`", 100.0)
 
-        return self._start(task, "export")
+        return self._start(self._guarded(work, "export", "Export"), "export")
 
     # -- helpers -----------------------------------------------------------------------------------
+    def _guarded(self, work, what: str, title: str):
+        """A background task that reports cancellation and failure in the Record folder, never dies silently."""
+
+        def task(cancel) -> None:
+            try:
+                work(cancel)
+            except Cancelled:
+                self._status(f"{what} cancelled", 0.0)
+            except Exception as e:
+                traceback.print_exc()
+                self._status(f"{what} failed: {e}", 0.0)
+                self.session.notify(f"{title} failed", f"{type(e).__name__}: {e}", error=True)
+
+        return task
+
     def _start(self, task, name: str) -> bool:
         s = self.session
         if s.sampling:
