@@ -194,9 +194,14 @@ def format_scores(name: str, s: RunScores) -> str:
     for k in range(len(s.scd)):
         star = " ★" if k == s.best else ""
         rows.append(f"| {k}{star} | {s.scd[k]:.4f} | {100 * s.pa[k]:.0f}% | {100 * s.ca[k]:.0f}% |")
-    rows += ["", f"QDS = {_fmt(s.qds)} · WQDS = {_fmt(s.wqds)} (across the {len(s.scd)} samples)"]
+    # QDS / WQDS are ~1e-5 .. 1e-4 (the paper reports them scaled): scientific notation keeps them readable.
+    rows += ["", f"QDS = {_fmt_sci(s.qds)} · WQDS = {_fmt_sci(s.wqds)} (across the {len(s.scd)} samples)"]
     return "\n".join(rows)
 
 
 def _fmt(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{v:.4f}"
+
+
+def _fmt_sci(v: float) -> str:
+    return "n/a" if math.isnan(v) else f"{v:.3e}"
