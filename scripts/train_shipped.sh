@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 # Wall-time minutes per Score-PA category. The shipped checkpoints: chair ran 32 min, then was
 # resumed with a 60 min budget (a warm restart of the cosine schedule); table and lamp ran 22 min,
-# with THREADS=1 while other jobs shared the machine.
+# then were resumed with a 37 min budget (BUDGET=37 RESUME=1), with THREADS=1 while other jobs shared the machine.
 BUDGET=${BUDGET:-22}
 STEPS=${STEPS:-8000}  # an upper bound: the wall-time budget ends each run first on this CPU
 RESUME_FLAG=$([ "${RESUME:-0}" = 1 ] && echo --resume || echo --no-resume)
