@@ -154,7 +154,8 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
 def _check_part_count(file: ShapeFile, model: torch.nn.Module, where: Path) -> None:
     """The instance one-hot caps how many equivalent parts the model can tell apart."""
     dim = model.config.instance_dim
-    for i in range(len(file)):
-        rec = file[i]
-        if rec.num_parts > dim:
-            raise ValueError(f"{where}: shape {rec.shape_id} has {rec.num_parts} parts; the model takes at most {dim}")
+    # Headers only: reading whole records here would repeat the evaluation's I/O (and its contact
+    # computation for files that store none) just to count parts.
+    for key, n in zip(file.keys, file.part_counts()):
+        if n > dim:
+            raise ValueError(f"{where}: shape {key} has {n} parts; the model takes at most {dim}")

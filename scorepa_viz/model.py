@@ -94,8 +94,9 @@ class EdgeConv(nn.Module):
 
     def node_terms(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: (..., D) -> (centre term (W_a - W_b) x + b, neighbour term W_b x), each (..., H)."""
-        w_a, w_b = self.lin1.weight[:, : self.in_dim], self.lin1.weight[:, self.in_dim :]
-        return x @ (w_a - w_b).T + self.lin1.bias, x @ w_b.T
+        (w,) = self.split_weights((self.in_dim,))
+        centre, neigh = (x @ w).chunk(2, dim=-1)
+        return centre + self.lin1.bias, neigh
 
     def aggregate(self, centre: torch.Tensor, neigh: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
         """centre, neigh: (B, P, H); valid: (B, P), or None when every part is real -> (B, P, out)."""

@@ -101,6 +101,14 @@ class ShapeFile:
             self._pid = os.getpid()
         return self._h5
 
+    def part_counts(self) -> list[int]:
+        """Parts of every shape, read from the dataset headers only (no points, no contacts)."""
+        f = self._file()
+        try:
+            return [int(f[k]["part_pcs"].shape[0]) for k in self.keys]
+        except (OSError, KeyError) as e:
+            raise DatasetError(f"{self.path}: can't read the part counts ({e})") from None
+
     def __getitem__(self, i: int) -> ShapeRecord:
         key = self.keys[i]
         try:
