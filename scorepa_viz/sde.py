@@ -19,6 +19,11 @@ class VESDE:
         """sigma_t = sqrt((sigma^(2t) - 1) / (2 ln sigma)) for t of any shape."""
         return torch.sqrt((self.sigma ** (2.0 * t) - 1.0) / (2.0 * math.log(self.sigma)))
 
+    def time_of_std(self, std: torch.Tensor) -> torch.Tensor:
+        """The inverse of marginal_std: t = ln(1 + 2 ln(sigma) std^2) / (2 ln sigma)."""
+        two_log = 2.0 * math.log(self.sigma)
+        return torch.log1p(two_log * std**2) / two_log
+
     def diffusion(self, t: torch.Tensor) -> torch.Tensor:
         """g(t) = sigma^t."""
         return self.sigma**t

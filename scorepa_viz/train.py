@@ -73,6 +73,10 @@ class TrainConfig:
     sde: VESDE = VESDE()
     optim: OptimConfig = OptimConfig()
     training_eps: float = 1e-5  # t ~ U(1e-5, 1)
+    # Share of training times drawn log-uniform in sigma_t on [0.01, sigma_1] instead of U(eps, 1):
+    # uniform t almost never trains the small-sigma regime that places parts exactly (loss.sample_times).
+    # 0 is the paper's t ~ U(eps, 1).
+    log_std_frac: float = 0.7
 
     def out_dir(self) -> Path:
         if self.out:
@@ -103,7 +107,8 @@ class _LossModule(nn.Module):
             for rows in order.split(self.cfg.optim.graph_chunk):
                 p = int(counts[rows].max())
                 loss = dsm_loss(self.net, cond.subset(rows, p), batch.poses6[rows, :p],
-                                self.cfg.optim.noise_levels, self.cfg.training_eps, generator)
+                                self.cfg.optim.noise_levels, self.cfg.training_eps, generator,
+                                self.cfg.log_std_frac)
                 total = total + loss * len(rows)
             return total / len(order)
         pred = self.net.predict(batch.part_pcs, batch.instance, batch.valid)

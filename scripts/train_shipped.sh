@@ -1,27 +1,44 @@
 #!/usr/bin/env bash
 # The recipe behind the shipped checkpoints, on a 2-core CPU: generate each training split, train
 # Score-PA (and B-Global for chair), copy the exported EMA weights into checkpoints/.
-# Each training run is resumable: rerun this script and pass RESUME=1 to continue after a kill.
+#
+# Each category runs a list of stages "BUDGET_MIN:LOG_STD_FRAC": a stage trains (or, after the
+# first, resumes from runs/<cat>/last.pt) until the run's total wall time reaches BUDGET_MIN, with
+# that share of training times drawn log-uniform in sigma_t (0 = the paper's uniform t). The
+# cosine learning rate follows the fraction of the current budget, so each later stage is a warm
+# restart. The shipped history:
+#   chair: one 60-min run with log-std sampling (0.7);
+#   table, lamp: 22 min with uniform t, resumed to 37 min (uniform), resumed to 60 min with 0.7.
+# For a new category or data, a single stage "60:0.7" is the recipe we recommend.
+# All runs used THREADS=1 (two jobs shared the 2 cores). Rerun with RESUME=1 after a kill to
+# continue the stage that was interrupted.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# Wall-time minutes per Score-PA category. The shipped checkpoints: chair ran 32 min, then was
-# resumed with a 60 min budget (a warm restart of the cosine schedule); table and lamp ran 22 min,
-# then were resumed with a 37 min budget (BUDGET=37 RESUME=1), with THREADS=1 while other jobs shared the machine.
-BUDGET=${BUDGET:-22}
 STEPS=${STEPS:-8000}  # an upper bound: the wall-time budget ends each run first on this CPU
-RESUME_FLAG=$([ "${RESUME:-0}" = 1 ] && echo --resume || echo --no-resume)
-# Two OpenMP threads stall badly when anything else runs on a 2-core machine; THREADS=1 trades peak speed for steadiness.
 THREAD_FLAG=${THREADS:+--threads $THREADS}
+stages_for() {
+  case "$1" in
+    chair) echo "${CHAIR_STAGES:-60:0.7}" ;;
+    *) echo "${STAGES:-22:0 37:0 60:0.7}" ;;
+  esac
+}
 for cat in ${CATEGORIES:-chair table lamp}; do
   data=data/generated/${cat}_train.h5
   [ -f "$data" ] || scorepa-viz data generate --category "$cat" --split train --num "${NUM:-6000}" --seed 0 --workers 2 --out "$data"
-  budget=$BUDGET
-  [ "$cat" = chair ] && budget=${CHAIR_BUDGET:-60}
-  scorepa-viz train --category "$cat" --data "$data" --out "runs/$cat" --steps "$STEPS" --time-budget-min "$budget" --save-every 100 $RESUME_FLAG $THREAD_FLAG
+  first=1
+  for stage in $(stages_for "$cat"); do
+    budget=${stage%%:*}
+    frac=${stage##*:}
+    resume=--resume
+    [ "$first" = 1 ] && [ "${RESUME:-0}" != 1 ] && resume=--no-resume
+    first=0
+    scorepa-viz train --category "$cat" --data "$data" --out "runs/$cat" --steps "$STEPS" \
+      --time-budget-min "$budget" --log-std-frac "$frac" --save-every 100 $resume $THREAD_FLAG
+  done
   cp "runs/$cat/$cat.safetensors" "runs/$cat/$cat.json" checkpoints/
 done
 if [ "${BGLOBAL:-1}" = 1 ]; then
   scorepa-viz train --category chair --model bglobal --data data/generated/chair_train.h5 --out runs/chair_bglobal \
-    --steps 2500 --time-budget-min "${BGLOBAL_BUDGET:-8}" --save-every 100 $RESUME_FLAG $THREAD_FLAG
+    --steps 2500 --time-budget-min "${BGLOBAL_BUDGET:-8}" --save-every 100 $([ "${RESUME:-0}" = 1 ] && echo --resume || echo --no-resume) $THREAD_FLAG
   cp runs/chair_bglobal/chair_bglobal.safetensors runs/chair_bglobal/chair_bglobal.json checkpoints/
 fi

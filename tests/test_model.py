@@ -1,5 +1,7 @@
 """The score network: equivariance over parts, padding invariance, the per-node EdgeConv, the loss."""
 
+import math
+
 import torch
 
 from scorepa_viz.loss import dsm_loss
@@ -123,3 +125,20 @@ def test_dsm_loss_ignores_padding_and_trains_down():
         opt.step()
         losses.append(loss.item())
     assert sum(losses[-10:]) / 10 < 0.8 * sum(losses[:10]) / 10
+
+
+def test_log_std_time_sampling_puts_the_asked_share_on_small_sigma():
+    from scorepa_viz.loss import sample_times
+    from scorepa_viz.sde import VESDE
+
+    sde = VESDE()
+    gen = torch.Generator().manual_seed(0)
+    uniform = sde.marginal_std(sample_times(sde, 50_000, generator=gen))
+    mixed = sde.marginal_std(sample_times(sde, 50_000, log_std_frac=0.5, generator=gen))
+    # Uniform t: P(sigma_t < 0.1) = t(0.1) ~ 0.0097. Log-uniform on [0.01, sigma_1]: 2.30 / 6.89 of its share.
+    assert abs(float((uniform < 0.1).float().mean()) - float(sde.time_of_std(torch.tensor(0.1)))) < 0.003
+    expect = 0.5 * float(sde.time_of_std(torch.tensor(0.1))) + 0.5 * math.log(10) / math.log(sde.prior_std() / 0.01)
+    assert abs(float((mixed < 0.1).float().mean()) - expect) < 0.01
+    assert float(mixed.min()) >= float(sde.marginal_std(torch.tensor(1e-5))) - 1e-9
+    assert float(mixed.max()) <= sde.prior_std() + 1e-6
+

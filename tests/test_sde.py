@@ -36,3 +36,9 @@ def test_perturbation_has_the_marginal_std():
     q, z, std = sde.perturb(q0, t, torch.Generator().manual_seed(0))
     assert torch.allclose(q, std * z)
     assert abs(float(q.std()) / float(sde.marginal_std(torch.tensor(0.5))) - 1) < 0.01
+
+
+def test_time_of_std_inverts_marginal_std():
+    sde = VESDE()
+    t = torch.tensor([1e-5, 1e-3, 0.05, 0.5, 1.0], dtype=torch.float64)
+    assert torch.allclose(sde.time_of_std(sde.marginal_std(t)), t, rtol=1e-9, atol=1e-12)
