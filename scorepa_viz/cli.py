@@ -132,6 +132,8 @@ def _run_train(argv: list[str]) -> None:
 def _run_eval(argv: list[str]) -> None:
     from .evaluate import eval_cmd
 
+    # `--json FILE` is the short spelling of `--json-out FILE`.
+    argv = ["--json-out" if a == "--json" else "--json-out=" + a[7:] if a.startswith("--json=") else a for a in argv]
     tyro.cli(eval_cmd, args=argv, prog="scorepa-viz eval")
 
 

@@ -138,12 +138,17 @@ def load_records(path: Path, category: str) -> list[ShapeRecord]:
 
 @torch.no_grad()
 def validate(net: nn.Module, records: list[ShapeRecord], cfg: TrainConfig) -> dict:
-    """FPC (N=100, C_F=20; fewer steps than evaluation, for speed) on a few validation shapes."""
+    """FPC as in Table 1 (N=250, C_F=50) on a few validation shapes.
+
+    Not fewer steps for speed: a network that has learned the small-sigma score (log-std time
+    sampling) needs the fine end of the time grid; at N=100 with C_F=20 its samples lag the noise
+    level and the last noise-free predictor overshoots, so a coarse validation would mislead.
+    """
     was_training = net.training
     net.eval()
     totals = MetricTotals()
     gen = torch.Generator().manual_seed(cfg.seed)
-    sampler = SamplerConfig(steps=100, final_corrector_steps=20, snr=default_snr(cfg.category))
+    sampler = SamplerConfig(steps=250, final_corrector_steps=50, snr=default_snr(cfg.category))
     for rec in records:
         batch = collate([rec])
         if isinstance(net, ScoreNet):

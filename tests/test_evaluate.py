@@ -49,7 +49,7 @@ def test_table1_form_writes_every_number_and_the_settings(setup, tmp_path):
 
 def test_table2_form_sweeps_the_samplers(setup, tmp_path):
     out = tmp_path / "t2.json"
-    r = run_eval(setup, "--sampler-sweep", "--shapes", "1", "--json-out", out)
+    r = run_eval(setup, "--sampler-sweep", "--shapes", "1", "--json", out)  # --json: the short spelling
     assert r.returncode == 0, r.stderr[-2000:]
     names = [m["method"] for m in json.loads(out.read_text())["results"]]
     assert names == ["pc-300", "pc-400", "pc-500", "fpc-nodecay-300", "fpc-200", "fpc-250", "fpc-300"]
