@@ -32,7 +32,7 @@ class SamplerConfig:
     corrector_steps: int = 1  # C
     final_corrector_steps: int = 50  # C_F (FPC only)
     decay: float = 1.0  # d: final-stage noise scale (1 - i / C_F) ** d; 0 means no decay
-    snr: float = 0.2  # r; the paper uses 0.12 for lamp
+    snr: float = 0.2  # r, the paper's (0.12 for lamp); default_snr(category) gives the tuned value
     t0: float = 1.0
     eps: float = 1e-3
 
@@ -57,9 +57,15 @@ class SamplerConfig:
                 "fpc-nodecay": (N - 1) * (C + 1) + CF + 1, "ode": N}[self.sampler]
 
 
+PAPER_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.12}
+# r for the shipped checkpoints, picked on 24 generated validation shapes per category (not the
+# test split) from r in {0.08, 0.12, 0.16, 0.2, 0.26, 0.34, 0.45}, FPC N 250 + C_F 50, K = 4.
+TUNED_SNR = {"chair": 0.26, "table": 0.26, "lamp": 0.2}
+
+
 def default_snr(category: str) -> float:
-    """The paper's signal-to-noise ratio r per category."""
-    return 0.12 if category.lower() == "lamp" else 0.2
+    """The signal-to-noise ratio r the viewer and the evaluation start from, per category (TUNED_SNR)."""
+    return TUNED_SNR.get(category.lower(), 0.2)
 
 
 @dataclass(frozen=True)
