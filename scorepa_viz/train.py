@@ -148,7 +148,7 @@ def validate(net: nn.Module, records: list[ShapeRecord], cfg: TrainConfig) -> di
     net.eval()
     totals = MetricTotals()
     gen = torch.Generator().manual_seed(cfg.seed)
-    sampler = SamplerConfig(steps=250, final_corrector_steps=50, snr=default_snr(cfg.category))
+    sampler = SamplerConfig(snr=default_snr(cfg.category))  # N 250, C_F 50 are its defaults
     for rec in records:
         batch = collate([rec])
         if isinstance(net, ScoreNet):

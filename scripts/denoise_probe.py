@@ -9,6 +9,7 @@ translation error before and after the one-step denoise Q + sigma_t^2 S.
 """
 
 from __future__ import annotations
+
 import argparse
 
 import torch
@@ -41,8 +42,8 @@ def main() -> None:
     print(f"{'sigma_t':>8}{'t':>9}{'loss':>8}{'(trans':>8}{'rot)':>7}{'trans err in':>14}{'-> denoised':>13}")
     for sigma in SIGMAS:
         t = model.sde.time_of_std(torch.full((batch.valid.shape[0],), sigma, dtype=torch.float64)).float()
-        z = torch.randn(batch.poses6.shape, generator=gen)
-        q = torch.where(valid, batch.poses6 + sigma * z, torch.zeros_like(z))
+        q, z, _ = model.sde.perturb(batch.poses6, t, gen)
+        q = torch.where(valid, q, torch.zeros_like(q))
         score = model.score(q, t, cond)
         per_dim = (sigma * score + z) ** 2 * valid
         before = (q - batch.poses6)[..., :3].norm(dim=-1)[batch.valid]

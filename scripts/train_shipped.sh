@@ -13,7 +13,12 @@
 # All runs used THREADS=1 (two jobs shared the 2 cores). Rerun with RESUME=1 after a kill to
 # continue the stage that was interrupted.
 set -euo pipefail
+if [ $# -gt 0 ]; then
+  echo "usage: [CATEGORIES=...] [CHAIR_STAGES=...] [STAGES=...] [THREADS=1] [RESUME=1] [BGLOBAL=0] $0 (settings are environment variables, not arguments)" >&2
+  exit 2
+fi
 cd "$(dirname "$0")/.."
+RESUME_FLAG=$([ "${RESUME:-0}" = 1 ] && echo --resume || echo --no-resume)
 STEPS=${STEPS:-8000}  # an upper bound: the wall-time budget ends each run first on this CPU
 THREAD_FLAG=${THREADS:+--threads $THREADS}
 stages_for() {
@@ -30,7 +35,7 @@ for cat in ${CATEGORIES:-chair table lamp}; do
     budget=${stage%%:*}
     frac=${stage##*:}
     resume=--resume
-    [ "$first" = 1 ] && [ "${RESUME:-0}" != 1 ] && resume=--no-resume
+    [ "$first" = 1 ] && resume=$RESUME_FLAG
     first=0
     scorepa-viz train --category "$cat" --data "$data" --out "runs/$cat" --steps "$STEPS" \
       --time-budget-min "$budget" --log-std-frac "$frac" --save-every 100 $resume $THREAD_FLAG
@@ -39,6 +44,6 @@ for cat in ${CATEGORIES:-chair table lamp}; do
 done
 if [ "${BGLOBAL:-1}" = 1 ]; then
   scorepa-viz train --category chair --model bglobal --data data/generated/chair_train.h5 --out runs/chair_bglobal \
-    --steps 2500 --time-budget-min "${BGLOBAL_BUDGET:-8}" --save-every 100 $([ "${RESUME:-0}" = 1 ] && echo --resume || echo --no-resume) $THREAD_FLAG
+    --steps 2500 --time-budget-min "${BGLOBAL_BUDGET:-8}" --save-every 100 $RESUME_FLAG $THREAD_FLAG
   cp runs/chair_bglobal/chair_bglobal.safetensors runs/chair_bglobal/chair_bglobal.json checkpoints/
 fi

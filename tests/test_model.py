@@ -141,4 +141,3 @@ def test_log_std_time_sampling_puts_the_asked_share_on_small_sigma():
     assert abs(float((mixed < 0.1).float().mean()) - expect) < 0.01
     assert float(mixed.min()) >= float(sde.marginal_std(torch.tensor(1e-5))) - 1e-9
     assert float(mixed.max()) <= sde.prior_std() + 1e-6
-
