@@ -13,7 +13,7 @@ from scipy.optimize import linear_sum_assignment
 from torch import nn
 
 from .geometry import quaternion_to_matrix
-from .model import NetConfig, PointNetEncoder
+from .model import INSTANCE_LABELS, NetConfig, PointNetEncoder, instance_labels
 
 
 @dataclass(frozen=True)
@@ -22,6 +22,13 @@ class BGlobalConfig(NetConfig):
     pointnet_channels: tuple[int, ...] = (64, 64, 64, 128, 1024)
     instance_dim: int = 20
     encoder_points: int = 1000
+    instance_label: str = "official"  # see model.instance_labels; "rank" for the first shipped checkpoint
+
+    LEGACY = {"instance_label": "rank"}
+
+    def __post_init__(self):
+        if self.instance_label not in INSTANCE_LABELS:
+            raise ValueError(f"unknown instance_label {self.instance_label!r}; expected one of {INSTANCE_LABELS}")
 
 
 class BGlobal(nn.Module):
@@ -39,6 +46,7 @@ class BGlobal(nn.Module):
         feat = part_pcs.new_zeros(B, P, self.config.feat_len)
         feat[valid] = self.part_encoder(part_pcs[valid][:, : self.config.encoder_points])
         glob = feat.masked_fill(~valid[..., None], float("-inf")).amax(dim=1)  # (B, F)
+        instance = instance_labels(instance, valid, self.config.instance_label)
         x = torch.cat([feat, glob[:, None, :].expand(B, P, -1), instance], dim=-1)
         out = self.head(x)
         quat = out[..., 3:] + torch.tensor([1.0, 0.0, 0.0, 0.0])  # start near identity

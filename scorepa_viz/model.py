@@ -20,7 +20,13 @@ from .sde import VESDE
 
 
 class NetConfig:
-    """JSON round trip for the network-size dataclasses (tuples are stored as lists)."""
+    """JSON round trip for the network-size dataclasses (tuples are stored as lists).
+
+    `LEGACY`: values of fields added after the first checkpoints were shipped, used when a stored
+    config lacks them, so that an older checkpoint loads exactly as it was trained.
+    """
+
+    LEGACY: dict = {}
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -29,9 +35,48 @@ class NetConfig:
 
     @classmethod
     def from_dict(cls, d: dict):
-        d = dict(d)
+        d = {**cls.LEGACY, **d}
         d["pointnet_channels"] = tuple(d["pointnet_channels"])
         return cls(**d)
+
+
+GRAPHS = ("official", "self-loops")
+INSTANCE_LABELS = ("official", "rank")
+
+
+def instance_labels(instance: torch.Tensor, valid: torch.Tensor, convention: str) -> torch.Tensor:
+    """The instance label a network was trained with, from the data's official one.
+
+    instance: (B, P, I) as `data.dataset.collate` makes it: the official convention, a one-hot of a
+    part's rank among its equivalent parts, all zeros for a part without an equivalent.
+    "rank" (the first shipped checkpoints) gave such a part the rank-0 one-hot instead.
+    """
+    if convention == "official":
+        return instance
+    if convention != "rank":
+        raise ValueError(f"unknown instance-label convention {convention!r}; expected one of {INSTANCE_LABELS}")
+    alone = valid.bool() & (instance.sum(-1) == 0)  # (B, P)
+    out = instance.clone()
+    out[..., 0] = torch.where(alone, torch.ones_like(out[..., 0]), out[..., 0])
+    return out
+
+
+def edge_mask(valid: torch.Tensor, graph: str) -> torch.Tensor | None:
+    """Which edges j -> i carry a message: (B, P) valid -> (B, P_i, P_j) bool, or None for all of them.
+
+    "official": every other real part (the official code's knn_graph with k = P - 1, which has no
+    self-loops), and the self-loop alone for a one-part shape. "self-loops": every real part,
+    itself included (the first shipped checkpoints).
+    """
+    if graph not in GRAPHS:
+        raise ValueError(f"unknown graph {graph!r}; expected one of {GRAPHS}")
+    B, P = valid.shape
+    valid = valid.bool()
+    if graph == "self-loops":
+        return None if bool(valid.all()) else valid[:, None, :].expand(B, P, P)
+    eye = torch.eye(P, dtype=torch.bool, device=valid.device)
+    many = valid.sum(1) >= 2  # (B,)
+    return valid[:, None, :] & ~(eye[None] & many[:, None, None])
 
 
 @dataclass(frozen=True)
@@ -44,6 +89,16 @@ class ModelConfig(NetConfig):
     num_edgeconv: int = 3
     fourier_scale: float = 30.0  # Song et al.'s Gaussian Fourier features scale
     encoder_points: int = 1000  # points per part seen by the encoder (a CPU model may use fewer)
+    graph: str = "official"  # see `edge_mask`; "self-loops" for the first shipped checkpoints
+    instance_label: str = "official"  # see `instance_labels`; "rank" for the first shipped checkpoints
+
+    LEGACY = {"graph": "self-loops", "instance_label": "rank"}
+
+    def __post_init__(self):
+        if self.graph not in GRAPHS:
+            raise ValueError(f"unknown graph {self.graph!r}; expected one of {GRAPHS}")
+        if self.instance_label not in INSTANCE_LABELS:
+            raise ValueError(f"unknown instance_label {self.instance_label!r}; expected one of {INSTANCE_LABELS}")
 
 
 class PointNetEncoder(nn.Module):
@@ -78,12 +133,12 @@ class GaussianFourierProjection(nn.Module):
 
 
 class EdgeConv(nn.Module):
-    """h_i' = max_j MLP([x_i, x_j - x_i]) over the fully connected graph of real parts (self included).
+    """h_i' = max_j MLP([x_i, x_j - x_i]) over the edges j -> i of the part graph (see `edge_mask`).
 
     MLP = Linear(2D, H) -> ReLU -> Linear(H, out). The first layer is linear in [x_i, x_j - x_i], so
     W [x_i, x_j - x_i] = (W_a - W_b) x_i + W_b x_j: it is computed per node and broadcast over edges,
     the same function with far fewer FLOPs than the per-edge form (`forward_reference`).
-    Self-edges are kept so a one-part shape still has a message.
+    A one-part shape keeps its self-edge under either graph, so it still has a message.
     """
 
     def __init__(self, in_dim: int, hidden: int, out_dim: int):
@@ -98,14 +153,16 @@ class EdgeConv(nn.Module):
         centre, neigh = (x @ w).chunk(2, dim=-1)
         return centre + self.lin1.bias, neigh
 
-    def aggregate(self, centre: torch.Tensor, neigh: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
-        """centre, neigh: (B, P, H); valid: (B, P), or None when every part is real -> (B, P, out)."""
+    def aggregate(self, centre: torch.Tensor, neigh: torch.Tensor, valid: torch.Tensor | None,
+                  edges: torch.Tensor | None = None) -> torch.Tensor:
+        """centre, neigh: (B, P, H); valid: (B, P), or None when every part is real; edges: (B, P, P)
+        from `edge_mask`, or None for every edge -> (B, P, out)."""
         edge = torch.relu(centre[:, :, None, :] + neigh[:, None, :, :])  # (B, P_i, P_j, H)
         msg = self.lin2(edge)  # (B, P_i, P_j, out)
-        if valid is None:
-            return msg.amax(dim=2)
-        msg = msg.masked_fill(~valid[:, None, :, None], float("-inf"))
-        return msg.amax(dim=2).masked_fill(~valid[..., None], 0.0)
+        if edges is not None:
+            msg = msg.masked_fill(~edges[..., None], float("-inf"))
+        out = msg.amax(dim=2)
+        return out if valid is None else out.masked_fill(~valid[..., None], 0.0)
 
     def split_weights(self, widths: tuple[int, ...]) -> list[torch.Tensor]:
         """lin1 as per-node weights: for each input block of the given widths, (width, 2H) mapping it
@@ -114,26 +171,29 @@ class EdgeConv(nn.Module):
         both = torch.cat([w_a - w_b, w_b], dim=0)  # (2H, D)
         return [blk.T.contiguous() for blk in both.split(list(widths), dim=1)]
 
-    def forward(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, valid: torch.Tensor, graph: str = "official") -> torch.Tensor:
         """x: (B, P, D), valid: (B, P) -> (B, P, out)."""
         centre, neigh = self.node_terms(x)
-        return self.aggregate(centre, neigh, valid)
+        return self.aggregate(centre, neigh, valid.bool(), edge_mask(valid, graph))
 
-    def forward_reference(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def forward_reference(self, x: torch.Tensor, valid: torch.Tensor, graph: str = "official") -> torch.Tensor:
         """The straightforward per-edge form, as the official code computes it (for tests/benchmarks)."""
         B, P, D = x.shape
         x_i = x[:, :, None, :].expand(B, P, P, D)
         x_j = x[:, None, :, :].expand(B, P, P, D)
         msg = self.lin2(torch.relu(self.lin1(torch.cat([x_i, x_j - x_i], dim=-1))))  # (B, P, P, out)
-        msg = msg.masked_fill(~valid[:, None, :, None], float("-inf"))
-        return msg.amax(dim=2).masked_fill(~valid[..., None], 0.0)
+        edges = edge_mask(valid, graph)
+        if edges is not None:
+            msg = msg.masked_fill(~edges[..., None], float("-inf"))
+        return msg.amax(dim=2).masked_fill(~valid.bool()[..., None], 0.0)
 
 
 @dataclass
 class Condition:
     """What the network needs from the parts, computed once per shape and reused at every step.
 
-    part_feat: (B, P, F) PointNet features; instance: (B, P, I) one-hot; valid: (B, P) bool.
+    part_feat: (B, P, F) PointNet features; instance: (B, P, I) the network's instance labels;
+    valid: (B, P) bool; edges: (B, P, P) bool from `edge_mask`, or None when every edge is used.
     cond_terms: per EdgeConv layer, the contributions of [part_feat, instance] (and lin1's bias) to
     the per-node centre and neighbour terms, which never change during sampling.
     """
@@ -145,19 +205,23 @@ class Condition:
     layer_weights: list[torch.Tensor]  # per layer (F, 2H): h -> [centre | neighbour]
     time_weight: torch.Tensor  # (F, L * 2H): the time embedding's terms of all L layers in one matmul
     all_valid: bool = False  # no padding: masking can be skipped
+    graph: str = "official"
+    edges: torch.Tensor | None = None
 
     def subset(self, rows: torch.Tensor, max_parts: int) -> "Condition":
         """Shapes `rows` only, cut to their first max_parts slots (padding beyond them dropped)."""
         sel = lambda x: x[rows, :max_parts]  # noqa: E731
         valid = sel(self.valid)
         return Condition(sel(self.part_feat), sel(self.instance), valid, [sel(c) for c in self.cond_terms],
-                         self.layer_weights, self.time_weight, bool(valid.all()))
+                         self.layer_weights, self.time_weight, bool(valid.all()), self.graph,
+                         edge_mask(valid, self.graph))
 
     def repeat(self, k: int) -> "Condition":
         """Repeat each shape k times along the batch: (B, ...) -> (B * k, ...), shape-major."""
         rep = lambda x: x.repeat_interleave(k, dim=0)  # noqa: E731
         return Condition(rep(self.part_feat), rep(self.instance), rep(self.valid),
-                         [rep(c) for c in self.cond_terms], self.layer_weights, self.time_weight, self.all_valid)
+                         [rep(c) for c in self.cond_terms], self.layer_weights, self.time_weight, self.all_valid,
+                         self.graph, None if self.edges is None else rep(self.edges))
 
 
 class ScoreNet(nn.Module):
@@ -193,8 +257,9 @@ class ScoreNet(nn.Module):
         return self.condition_from_features(part_feat, instance, valid)
 
     def condition_from_features(self, part_feat: torch.Tensor, instance: torch.Tensor, valid: torch.Tensor) -> Condition:
-        """Condition from precomputed part features (B, P, F)."""
+        """Condition from precomputed part features (B, P, F); instance (B, P, I) in the data's convention."""
         F, I = self.config.feat_len, self.config.instance_dim
+        instance = instance_labels(instance, valid, self.config.instance_label)
         static = torch.cat([part_feat, instance], dim=-1)  # (B, P, F + I)
         terms, weights, time_weights = [], [], []
         for conv in self.convs:
@@ -204,7 +269,8 @@ class ScoreNet(nn.Module):
             weights.append(w_h)
             time_weights.append(w_t)
         valid = valid.bool()
-        return Condition(part_feat, instance, valid, terms, weights, torch.cat(time_weights, dim=1), bool(valid.all()))
+        return Condition(part_feat, instance, valid, terms, weights, torch.cat(time_weights, dim=1), bool(valid.all()),
+                         self.config.graph, edge_mask(valid, self.config.graph))
 
     # -- score ---------------------------------------------------------------------------------
     def score(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
@@ -220,7 +286,7 @@ class ScoreNet(nn.Module):
             terms = torch.addmm(cond.cond_terms[k].flatten(0, 1), h.flatten(0, 1), cond.layer_weights[k])
             terms = terms.view(h.shape[0], h.shape[1], -1) + t_terms[k][:, None, :]  # (B, P, 2H)
             centre, neigh = terms.chunk(2, dim=-1)
-            h = conv.aggregate(centre, neigh, mask)
+            h = conv.aggregate(centre, neigh, mask, cond.edges)
             if k < len(self.convs) - 1:
                 h = torch.relu(h)
         std = self.sde.marginal_std(t)
@@ -234,7 +300,7 @@ class ScoreNet(nn.Module):
         h = self.pose_encoder(poses)
         for k, conv in enumerate(self.convs):
             x = torch.cat([h, temb[:, None, :].expand(B, P, -1), cond.part_feat, cond.instance], dim=-1)
-            h = conv.forward_reference(x, cond.valid)
+            h = conv.forward_reference(x, cond.valid, cond.graph)
             if k < len(self.convs) - 1:
                 h = torch.relu(h)
         std = self.sde.marginal_std(t)

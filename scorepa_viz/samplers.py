@@ -21,6 +21,7 @@ ScoreFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 Phase = Literal["corrector", "predictor", "final-corrector", "final-predictor", "ode"]
 SamplerName = Literal["fpc", "pc", "fpc-nodecay", "ode"]
 SAMPLERS: tuple[str, ...] = ("fpc", "pc", "fpc-nodecay", "ode")
+NOISE_NORMS: tuple[str, ...] = ("official", "drawn")
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,9 @@ class SamplerConfig:
     snr: float = 0.2  # r, the paper's (0.12 for lamp); default_snr(category) gives the tuned value
     t0: float = 1.0
     eps: float = 1e-3
+    # The noise norm in the Langevin step size: "official" is sqrt(D x real parts), the expected norm,
+    # as the official sampler computes it; "drawn" is the norm of the noise actually drawn (Song et al.).
+    noise_norm: str = "official"
 
     def __post_init__(self):
         if self.sampler not in SAMPLERS:
@@ -47,6 +51,8 @@ class SamplerConfig:
             raise ValueError(f"decay d must be >= 0, got {self.decay}")
         if self.snr <= 0:
             raise ValueError(f"snr r must be > 0, got {self.snr}")
+        if self.noise_norm not in NOISE_NORMS:
+            raise ValueError(f"unknown noise_norm {self.noise_norm!r}; choose one of {', '.join(NOISE_NORMS)}")
         if not 0 < self.eps < self.t0:
             raise ValueError(f"need 0 < eps < t0, got eps={self.eps}, t0={self.t0}")
 
@@ -93,11 +99,19 @@ def _per_shape_norm(v: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
 
 
 def langevin_update(score_fn: ScoreFn, x: torch.Tensor, t: torch.Tensor, valid: torch.Tensor,
-                    snr: float, noise_scale: float, generator: torch.Generator | None):
-    """One Langevin corrector step; eps = 2 (r ||z|| / ||g||)^2. Returns (x, x_mean)."""
+                    snr: float, noise_scale: float, generator: torch.Generator | None,
+                    noise_norm: str = "official"):
+    """One Langevin corrector step; eps = 2 (r ||z|| / ||g||)^2. Returns (x, x_mean).
+
+    ||z||: sqrt(D x real parts) per shape for noise_norm "official", the drawn noise's norm for "drawn".
+    """
     g = score_fn(x, t)
     z = torch.randn(x.shape, generator=generator, dtype=x.dtype) * valid[..., None]
-    step = 2 * (snr * _per_shape_norm(z, valid) / _per_shape_norm(g, valid).clamp_min(1e-12)) ** 2
+    if noise_norm == "official":
+        z_norm = (valid.sum(1).to(x.dtype) * x.shape[-1]).sqrt()[:, None, None]
+    else:
+        z_norm = _per_shape_norm(z, valid)
+    step = 2 * (snr * z_norm / _per_shape_norm(g, valid).clamp_min(1e-12)) ** 2
     x_mean = x + step * g * valid[..., None]
     return x_mean + torch.sqrt(2 * step * noise_scale) * z, x_mean
 
@@ -136,7 +150,7 @@ def _pc_loop(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor
     for k, t in enumerate(ts):
         tb = _batch_t(t, x)
         for _ in range(config.corrector_steps):
-            x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, 1.0, generator)
+            x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, 1.0, generator, config.noise_norm)
             yield _step(index, "corrector", k, t, sde, x, x_mean)
             index += 1
         x, x_mean = euler_maruyama_update(score_fn, sde, x, tb, dt, valid, generator)
@@ -168,7 +182,8 @@ def fpc_sampler(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Ten
     decay = config.decay if config.sampler != "fpc-nodecay" else 0.0
     cf = config.final_corrector_steps
     for i in range(cf):
-        x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, (1 - i / cf) ** decay, generator)
+        x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, (1 - i / cf) ** decay, generator,
+                                    config.noise_norm)
         yield _step(index, "final-corrector", k, t, sde, x, x_mean)
         index += 1
     x, x_mean = euler_maruyama_update(score_fn, sde, x, tb, dt, valid, generator, noise=False)

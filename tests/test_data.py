@@ -179,13 +179,21 @@ def test_collate_pads_shuffles_and_builds_instance_labels(records):
         assert sorted(order.tolist()) == list(range(n))
         assert np.array_equal(b.poses7[k, :n].numpy(), r.part_poses[order])
         assert np.array_equal(b.part_pcs[k, :n].numpy(), r.part_pcs[order])
-        assert torch.all(b.instance[k, n:] == 0) and torch.all(b.instance[k, :n].sum(-1) == 1)
+        assert torch.all(b.instance[k, n:] == 0)
+        geo = r.geo_part_ids[order]
+        shared = np.array([np.sum(geo == g) > 1 for g in geo])
+        assert torch.all(b.instance[k, :n].sum(-1) == torch.from_numpy(shared).float())
     assert any((b.order[k, : r.num_parts] != torch.arange(r.num_parts)).any() for k, r in enumerate(recs))
 
 
 def test_instance_one_hot_counts_within_each_group():
     oh = instance_one_hot(np.array([3, 1, 3, 3, 1, 0]))
-    assert oh.argmax(1).tolist() == [0, 0, 1, 2, 1, 0]
+    assert oh.argmax(1).tolist()[:5] == [0, 0, 1, 2, 1]
+
+
+def test_instance_one_hot_leaves_a_part_without_equivalents_all_zero():
+    oh = instance_one_hot(np.array([3, 1, 3, 0]))
+    assert oh[1].sum() == 0 and oh[3].sum() == 0 and oh[0, 0] == 1 and oh[2, 1] == 1
 
 
 # -- bad input: one clear line, non-zero exit ---------------------------------------------------

@@ -141,3 +141,50 @@ def test_log_std_time_sampling_puts_the_asked_share_on_small_sigma():
     assert abs(float((mixed < 0.1).float().mean()) - expect) < 0.01
     assert float(mixed.min()) >= float(sde.marginal_std(torch.tensor(1e-5))) - 1e-9
     assert float(mixed.max()) <= sde.prior_std() + 1e-6
+
+
+def _independent_edgeconv(conv, x, valid):
+    """Per-edge EdgeConv over the official graph, written edge by edge: each real part takes the max
+    message from every other real part, and a lone part from itself."""
+    B, P, _ = x.shape
+    out = torch.zeros(B, P, conv.lin2.out_features)
+    for b in range(B):
+        real = [i for i in range(P) if valid[b, i]]
+        for i in real:
+            sources = [j for j in real if j != i] or [i]
+            msgs = [conv.lin2(torch.relu(conv.lin1(torch.cat([x[b, i], x[b, j] - x[b, i]])))) for j in sources]
+            out[b, i] = torch.stack(msgs).amax(0)
+    return out
+
+
+def test_official_graph_has_no_self_edges_except_for_a_lone_part():
+    torch.manual_seed(2)
+    conv = EdgeConv(in_dim=12, hidden=16, out_dim=8)
+    x = torch.randn(3, 5, 12)
+    valid = torch.tensor([[1, 1, 1, 1, 1], [1, 1, 0, 0, 0], [1, 0, 0, 0, 0]], dtype=torch.bool)
+    with torch.no_grad():
+        ref = _independent_edgeconv(conv, x, valid)
+        assert torch.allclose(conv(x, valid, "official"), ref, atol=1e-5)
+        assert torch.allclose(conv.forward_reference(x, valid, "official"), ref, atol=1e-5)
+        # With self-loops a two-part shape's answer differs (its own message can win the max).
+        assert not torch.allclose(conv(x, valid, "self-loops")[:2], ref[:2], atol=1e-5)
+
+
+def test_rank_instance_labels_give_a_part_without_equivalents_the_first_one_hot():
+    from scorepa_viz.model import instance_labels
+
+    inst = torch.zeros(1, 3, 20)
+    inst[0, 1, 0] = inst[0, 2, 1] = 1  # parts 1 and 2 are equivalent, part 0 stands alone
+    valid = torch.ones(1, 3, dtype=torch.bool)
+    rank = instance_labels(inst, valid, "rank")
+    assert rank[0, 0, 0] == 1 and torch.equal(rank[0, 1:], inst[0, 1:])
+    assert torch.equal(instance_labels(inst, valid, "official"), inst)
+
+
+def test_configs_without_graph_fields_load_as_the_first_shipped_checkpoints():
+    d = ModelConfig().to_dict()
+    del d["graph"], d["instance_label"]
+    old = ModelConfig.from_dict(d)
+    assert old.graph == "self-loops" and old.instance_label == "rank"
+    assert ModelConfig.from_dict(ModelConfig().to_dict()) == ModelConfig()
+    assert ModelConfig().graph == "official" and ModelConfig().instance_label == "official"

@@ -52,7 +52,9 @@ def final_stage_noise(decay, cf=20):
     valid = torch.ones(4000, 1, dtype=torch.bool)
     gen = torch.Generator().manual_seed(0)
     x = initial_state(SDE, valid, gen)
-    cfg = SamplerConfig(sampler="fpc", steps=50, final_corrector_steps=cf, decay=decay)
+    # The drawn noise norm keeps the step size a property of each chain's score alone, so the
+    # ratio below isolates the decay schedule (the official norm is pinned in its own test).
+    cfg = SamplerConfig(sampler="fpc", steps=50, final_corrector_steps=cf, decay=decay, noise_norm="drawn")
     score = lambda x, t: -(x - MU[:1]) / (SCALES[:1] ** 2 + SDE.marginal_std(t)[:, None, None] ** 2)  # noqa: E731
     steps = [s for s in sample_steps(score, SDE, x, valid, cfg, gen) if s.phase.startswith("final")]
     assert [s.phase for s in steps] == ["final-corrector"] * cf + ["final-predictor"]
@@ -140,3 +142,30 @@ def test_step_records_are_frozen():
 def test_bad_knobs_raise(kwargs):
     with pytest.raises(ValueError):
         SamplerConfig(**kwargs)
+
+
+def test_official_langevin_step_uses_sqrt_of_dims_times_parts_as_the_noise_norm():
+    from scorepa_viz.samplers import langevin_update
+
+    x = torch.zeros(2, 4, 6)
+    valid = torch.tensor([[1, 1, 1, 1], [1, 1, 0, 0]], dtype=torch.bool)
+    grad = torch.ones(2, 4, 6) * 2.0
+    score_fn = lambda x, t: grad * valid[..., None]  # noqa: E731
+    _, mean = langevin_update(score_fn, x, torch.ones(2), valid, 0.1, 1.0, torch.Generator().manual_seed(0))
+    for b, n in enumerate((4, 2)):
+        step = 2 * (0.1 * math.sqrt(6 * n) / math.sqrt(4 * 6 * n)) ** 2  # ||g|| = 2 sqrt(6 n)
+        assert torch.allclose(mean[b, :n], torch.full((n, 6), step * 2.0))
+    assert SamplerConfig().noise_norm == "official"
+
+
+def test_drawn_noise_norm_is_still_available():
+    from scorepa_viz.samplers import langevin_update
+
+    x = torch.zeros(1, 3, 6)
+    valid = torch.ones(1, 3, dtype=torch.bool)
+    score_fn = lambda x, t: torch.ones_like(x)  # noqa: E731
+    gen = torch.Generator().manual_seed(0)
+    _, mean = langevin_update(score_fn, x, torch.ones(1), valid, 0.1, 1.0, gen, "drawn")
+    z = torch.randn(x.shape, generator=torch.Generator().manual_seed(0))
+    step = 2 * (0.1 * z.norm() / math.sqrt(18)) ** 2
+    assert torch.allclose(mean, torch.full_like(mean, float(step)), atol=1e-6)

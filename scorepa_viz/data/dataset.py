@@ -19,8 +19,8 @@ class Batch:
     """A padded batch of B shapes with up to P parts.
 
     part_pcs (B, P, N, 3) canonical clouds; poses7 (B, P, 7) ground truth (t, q wxyz);
-    poses6 (B, P, 6) ground truth (t, Euler xyz); valid (B, P) bool; instance (B, P, 20) one-hot
-    index of a part among its equivalent copies; geo_part_ids (B, P) (-1 on padding);
+    poses6 (B, P, 6) ground truth (t, Euler xyz); valid (B, P) bool; instance (B, P, 20) the
+    official instance label (`instance_one_hot`); geo_part_ids (B, P) (-1 on padding);
     contact_points (B, P, P, 4); order (B, P): the record's part index at each slot (-1 on padding).
     """
 
@@ -38,13 +38,17 @@ class Batch:
 
 
 def instance_one_hot(geo_part_ids: np.ndarray, dim: int = INSTANCE_DIM) -> np.ndarray:
-    """(P,) ids -> (P, dim) one-hot of each part's rank among the parts sharing its id (in order)."""
-    out = np.zeros((len(geo_part_ids), dim), dtype=np.float32)
+    """(P,) ids -> (P, dim) the official instance label: one-hot of each part's rank among the parts
+    sharing its id (in order), all zeros for a part that shares its id with no other part."""
+    ids = geo_part_ids.tolist()
+    out = np.zeros((len(ids), dim), dtype=np.float32)
+    sizes = {g: ids.count(g) for g in set(ids)}
     seen: dict[int, int] = {}
-    for i, g in enumerate(geo_part_ids.tolist()):
+    for i, g in enumerate(ids):
         k = seen.get(g, 0)
         seen[g] = k + 1
-        out[i, min(k, dim - 1)] = 1.0
+        if sizes[g] > 1:  # the official code skips parts without an equivalent (DGL match id 0)
+            out[i, min(k, dim - 1)] = 1.0
     return out
 
 
