@@ -43,7 +43,7 @@ def main() -> None:
 
     pred7 = pose6_to_pose7(last.x_mean)  # (K, P, 7): translation + quaternion wxyz
     m = assembly_metrics(batch.part_pcs[0], pred7, batch.poses7[0], batch.geo_part_ids[0],
-                         batch.contact_points[0], batch.valid[0])
+                         batch.contact_points[0], batch.valid[0], sym=batch.sym[0])
     for k in range(args.samples):
         print(f"sample {k}: SCD {m.scd[k]:.5f}  PA {100 * m.part_correct[k].sum() / m.n_parts:.1f}%  "
               f"CA {100 * m.ca[k]:.1f}%")

@@ -351,35 +351,63 @@ def correct_parts(
     return correct
 
 
+# The 8 sign patterns of a point mirrored across any subset of its frame's axis planes.
+_SIGNS = torch.tensor([[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)], dtype=torch.float64)
+
+
+def _mirror_images(points: torch.Tensor, sym: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mirror images of points (C, 3) across the planes x_k = 0 in which their parts are symmetric.
+
+    sym (C, 3): 1 where the point's part is mirror-symmetric about x_k = 0. Returns (images (C, 8, 3),
+    allowed (C, 8) bool): pattern s is allowed when it flips only axes in which the part is symmetric.
+    """
+    signs = _SIGNS.to(points.dtype).to(points.device)  # (8, 3)
+    flips = signs < 0  # (8, 3)
+    allowed = ~(flips[None] & (sym[:, None, :] < 0.5)).any(-1)  # (C, 8)
+    return points[:, None, :] * signs[None], allowed
+
+
 def correct_contacts(
     contact_points: torch.Tensor,
     pose7: torch.Tensor,
     valid: torch.Tensor | None = None,
     threshold: float = CA_THRESHOLD,
+    sym: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, int]:
     """Correct contact pairs (Connectivity Accuracy) -> (correct (K,) int64, n_contacts int).
 
     contact_points (P, P, 4): [i, j, 0] is 1 when parts i and j touch, [i, j, 1:] the contact point
-    on part i in part i's canonical frame. pose7 (K, P, 7) matched predicted poses; valid (P,) bool.
-    Every ordered pair (i, j), i != j, both real, flag set, counts once (so a symmetric contact counts
-    twice, as in the official code); it is correct when the two contact points, each moved by its
-    part's predicted pose, are less than `threshold` apart in squared distance.
-    Deviation: the official code takes the min over 8 axis reflections of each contact point
-    (forgiving symmetric parts placed mirrored); we compare the points as given.
+    on part i in part i's canonical frame. pose7 (K, P, 7) matched predicted poses; valid (P,) bool;
+    sym (P, 3): part i is mirror-symmetric about its plane x_k = 0 where sym[i, k] = 1 (None: no
+    part is). Every ordered pair (i, j), i != j, both real, flag set, counts once (so a symmetric
+    contact counts twice, as in the official code); it is correct when the smallest squared distance
+    between the mirror images of its two contact points, each mirrored only across the planes in
+    which its own part is symmetric, each moved by its part's predicted pose, is below `threshold`.
+    A box-like part placed correctly but turned a half turn about its own axis is the same shape,
+    so its contacts count as correct: what the DGL benchmark's symmetry record is for.
     """
     p = contact_points.shape[0]
     if contact_points.shape != (p, p, 4):
         raise ValueError(f"contact_points must have shape (P, P, 4), got {tuple(contact_points.shape)}")
     if pose7.dim() != 3 or pose7.shape[1:] != (p, 7):
         raise ValueError(f"pose7 must have shape (K, {p}, 7), got {tuple(pose7.shape)}")
+    if sym is None:
+        sym = torch.zeros(p, 3, device=pose7.device)
+    elif sym.shape != (p, 3):
+        raise ValueError(f"sym must have shape ({p}, 3), got {tuple(sym.shape)}")
     valid = torch.ones(p, dtype=torch.bool, device=pose7.device) if valid is None else valid.bool()
     eye = torch.eye(p, dtype=torch.bool, device=pose7.device)
     flags = (contact_points[..., 0] > 0.5) & valid[:, None] & valid[None, :] & ~eye
     i, j = torch.nonzero(flags, as_tuple=True)  # (C,) each
     cp = contact_points[..., 1:].to(pose7.dtype)
-    on_i = apply_pose7(pose7[:, i], cp[i, j][:, None, :])[..., 0, :]  # (K, C, 3)
-    on_j = apply_pose7(pose7[:, j], cp[j, i][:, None, :])[..., 0, :]  # (K, C, 3)
-    correct = (((on_i - on_j) ** 2).sum(-1) < threshold).sum(-1)
+    sym = sym.to(pose7.device)
+    img_i, ok_i = _mirror_images(cp[i, j], sym[i])  # (C, 8, 3), (C, 8)
+    img_j, ok_j = _mirror_images(cp[j, i], sym[j])
+    on_i = apply_pose7(pose7[:, i], img_i)  # (K, C, 8, 3)
+    on_j = apply_pose7(pose7[:, j], img_j)
+    d = ((on_i[:, :, :, None, :] - on_j[:, :, None, :, :]) ** 2).sum(-1)  # (K, C, 8, 8)
+    d = d.masked_fill(~(ok_i[:, :, None] & ok_j[:, None, :])[None], math.inf)
+    correct = (d.flatten(-2).amin(-1) < threshold).sum(-1)
     return correct, int(i.numel())
 
 
@@ -439,12 +467,15 @@ def assembly_metrics(
     match_points: int = 128,
     with_diversity: bool = True,
     cancelled: Callable[[], bool] | None = None,
+    sym: torch.Tensor | None = None,
 ) -> AssemblyMetrics:
     """Score K sampled assemblies of one shape -> AssemblyMetrics.
 
     part_pcs (P, N, 3) canonical points; pred_pose7 (K, P, 7) and gt_pose7 (P, 7) translation +
     quaternion wxyz; geo_part_ids (P,) int; contact_points (P, P, 4) (see `correct_contacts`);
-    valid (P,) bool, False for padded parts (None: all real). Computes in part_pcs' float dtype.
+    valid (P,) bool, False for padded parts (None: all real); sym (P, 3) mirror symmetry flags of
+    the parts for CA (see `correct_contacts`; None: no part is symmetric). Computes in part_pcs'
+    float dtype.
     Predictions are first matched to the ground truth inside groups of equivalent parts
     (`match_equivalent_parts`, `match_points` points per part for the cost). `with_diversity`
     also computes the K x K SCD between samples (K (K - 1) / 2 whole-shape chamfers).
@@ -461,7 +492,7 @@ def assembly_metrics(
     _check_cancelled(cancelled)
     perm = match_equivalent_parts(part_pcs, pred_pose7, gt_pose7, geo_part_ids, valid, match_points)
     matched = gather_poses(pred_pose7, perm)
-    contact_correct, n_contacts = correct_contacts(contact_points, matched, valid)
+    contact_correct, n_contacts = correct_contacts(contact_points, matched, valid, sym=sym)
     _check_cancelled(cancelled)
     scd = shape_chamfer(part_pcs, matched, gt_pose7, valid)
     _check_cancelled(cancelled)

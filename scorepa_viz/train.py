@@ -156,7 +156,8 @@ def validate(net: nn.Module, records: list[ShapeRecord], cfg: TrainConfig) -> di
         else:
             pred7 = net.predict(batch.part_pcs, batch.instance, batch.valid)
         totals.add(assembly_metrics(batch.part_pcs[0], pred7, batch.poses7[0], batch.geo_part_ids[0],
-                                    batch.contact_points[0], batch.valid[0], with_diversity=False))
+                                    batch.contact_points[0], batch.valid[0], with_diversity=False,
+                                    sym=batch.sym[0]))
     net.train(was_training)
     s = totals.summary()
     return {k: s[k] for k in ("scd", "pa", "ca")}

@@ -358,3 +358,90 @@ def test_contact_points_of_the_fixture_meet_under_ground_truth():
     on_i = apply_pose7(chair.gt_pose7[i], chair.contact_points[i, j, 1:][:, None])[:, 0]
     on_j = apply_pose7(chair.gt_pose7[j], chair.contact_points[j, i, 1:][:, None])[:, 0]
     torch.testing.assert_close(on_i, on_j, atol=1e-5, rtol=0)
+
+
+# -- symmetry-aware CA ---------------------------------------------------------------------------
+def _half_turn_about_own_y(pose7: torch.Tensor) -> torch.Tensor:
+    """The same pose with the part turned 180 degrees about its own canonical y axis (P, 7)."""
+    from scorepa_viz.geometry import matrix_to_quaternion
+
+    flip = torch.diag(torch.tensor([-1.0, 1.0, -1.0]))
+    out = pose7.clone()
+    out[:, 3:] = matrix_to_quaternion(quaternion_to_matrix(pose7[:, 3:]) @ flip)
+    return out
+
+
+def _chair_with_off_axis_leg_contact() -> Chair:
+    """The chair with leg 1's contact with the seat moved off the leg's axis, to (0.06, 0.2, 0.06) in
+    its frame, so that a half turn of the leg about its own y axis moves the point (by 0.17)."""
+    chair = make_chair()
+    rot = quaternion_to_matrix(chair.gt_pose7[:, 3:])
+    on_leg = torch.tensor([0.06, 0.2, 0.06])
+    world = rot[1] @ on_leg + chair.gt_pose7[1, :3]
+    chair.contact_points[1, SEAT, 1:] = on_leg
+    chair.contact_points[SEAT, 1, 1:] = rot[SEAT].T @ (world - chair.gt_pose7[SEAT, :3])
+    return chair
+
+
+def _flipped_leg_prediction(chair: Chair) -> torch.Tensor:
+    """Ground truth with leg 1 turned a half turn about its long axis: the same cloud, if symmetric."""
+    pred = chair.gt_pose7.clone()
+    pred[1] = _half_turn_about_own_y(pred[1:2])[0]
+    return pred[None]
+
+
+def test_a_symmetric_leg_turned_a_half_turn_about_its_long_axis_keeps_every_contact():
+    chair = _chair_with_off_axis_leg_contact()
+    sym = torch.zeros(6, 3)
+    sym[1] = torch.tensor([1.0, 0.0, 1.0])  # a box leg: mirror-symmetric about x = 0 and z = 0
+    assert int(score(chair, chair.gt_pose7[None], sym=sym).contact_correct[0]) == N_ORDERED_CONTACTS
+    m = score(chair, _flipped_leg_prediction(chair), sym=sym)
+    assert int(m.contact_correct[0]) == N_ORDERED_CONTACTS
+    assert float(m.ca[0]) == 1.0
+
+
+def test_a_part_that_is_not_symmetric_turned_the_same_way_loses_its_contacts():
+    chair = _chair_with_off_axis_leg_contact()
+    no_sym = torch.zeros(6, 3)
+    assert int(score(chair, chair.gt_pose7[None], sym=no_sym).contact_correct[0]) == N_ORDERED_CONTACTS
+    m = score(chair, _flipped_leg_prediction(chair), sym=no_sym)
+    assert int(m.contact_correct[0]) == N_ORDERED_CONTACTS - 2  # leg-seat, both directions
+
+
+def test_the_mirror_only_applies_in_the_axes_in_which_the_part_is_symmetric():
+    from scorepa_viz.metrics import correct_contacts
+
+    # Two parts; the contact point on part 0 is at (0.3, 0, 0) in its frame, and part 0 is predicted
+    # turned a half turn about z, so that point lands at (-0.3, 0, 0) in the world.
+    cp = torch.zeros(2, 2, 4)
+    cp[0, 1] = torch.tensor([1.0, 0.3, 0.0, 0.0])
+    cp[1, 0] = torch.tensor([1.0, 0.3, 0.0, 0.0])  # part 1 sits at the origin, unrotated
+    half_turn_z = torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    identity = torch.tensor([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    pose = torch.stack([half_turn_z, identity])[None]
+    # Part 0 symmetric about x = 0: its point may be mirrored to (-0.3, 0, 0), which lands on (0.3, 0, 0).
+    ok_x, n = correct_contacts(cp, pose, sym=torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    # Symmetric about y = 0 only: mirroring y cannot undo the half turn.
+    ok_y, _ = correct_contacts(cp, pose, sym=torch.tensor([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert n == 2 and int(ok_x[0]) == 2 and int(ok_y[0]) == 0
+
+
+def test_symmetry_flags_of_a_cylinder_a_box_and_an_l_shape():
+    import numpy as np
+    import trimesh
+
+    from scorepa_viz.data.process import part_symmetry
+
+    def cloud(mesh):
+        pts, _ = trimesh.sample.sample_surface(mesh, 5000, seed=0)
+        return pts - (mesh.bounds[0] + mesh.bounds[1]) / 2  # centred at its box centre, as in the data
+
+    cylinder = trimesh.creation.cylinder(radius=0.1, height=0.6, sections=32)
+    box = trimesh.creation.box(extents=(0.2, 0.6, 0.1))
+    foot = trimesh.creation.box(extents=(0.4, 0.1, 0.1))
+    foot.apply_translation((0.15, -0.25, 0.0))
+    l_shape = trimesh.util.concatenate([trimesh.creation.box(extents=(0.1, 0.6, 0.1)), foot])
+    sym = part_symmetry(np.stack([cloud(cylinder), cloud(box), cloud(l_shape)]))
+    assert sym[0].tolist() == [1.0, 1.0, 1.0]
+    assert sym[1].tolist() == [1.0, 1.0, 1.0]
+    assert sym[2].tolist() == [0.0, 0.0, 1.0]  # an L in the xy plane is symmetric only about z = 0

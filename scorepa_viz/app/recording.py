@@ -100,7 +100,8 @@ class Recording:
 class ShapeTruth:
     """The ground truth of one shape, as the metrics want it.
 
-    part_pcs (P, N, 3); gt_pose7 (P, 7); geo_part_ids (P,); contact_points (P, P, 4); valid (P,) bool.
+    part_pcs (P, N, 3); gt_pose7 (P, 7); geo_part_ids (P,); contact_points (P, P, 4); valid (P,) bool;
+    sym (P, 3) mirror symmetry flags of the parts (None: no part is symmetric).
     """
 
     part_pcs: torch.Tensor
@@ -108,6 +109,7 @@ class ShapeTruth:
     geo_part_ids: torch.Tensor
     contact_points: torch.Tensor
     valid: torch.Tensor
+    sym: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)
@@ -142,7 +144,7 @@ def viewer_metrics(truth: ShapeTruth, pose7: torch.Tensor, cancelled=lambda: Fal
     """
     try:
         m = assembly_metrics(truth.part_pcs, pose7, truth.gt_pose7, truth.geo_part_ids, truth.contact_points,
-                             truth.valid, cancelled=cancelled)
+                             truth.valid, cancelled=cancelled, sym=truth.sym)
     except MetricsCancelled:
         raise Cancelled from None
     qds, wqds = qds_wqds(m.scd_between, m.ca)

@@ -97,7 +97,8 @@ def prepare_shape(res: Resources, index: int) -> PreparedShape:
     batch = collate([rec])
     P = batch.part_pcs.shape[1]
     order = batch.order[0].tolist()  # record part index at each slot (identity without shuffling)
-    truth = ShapeTruth(batch.part_pcs[0], batch.poses7[0], batch.geo_part_ids[0], batch.contact_points[0], batch.valid[0])
+    truth = ShapeTruth(batch.part_pcs[0], batch.poses7[0], batch.geo_part_ids[0], batch.contact_points[0], batch.valid[0],
+                       batch.sym[0])
     meshes = rec.meshes
     geoms = [sc.PartGeometry(batch.part_pcs[0, p].numpy(), meshes[order[p]] if meshes is not None else None)
              for p in range(P)]
@@ -113,7 +114,7 @@ def prepare_shape(res: Resources, index: int) -> PreparedShape:
         with torch.inference_mode():
             pred = res.bglobal.predict(batch.part_pcs, batch.instance, batch.valid)[0]  # (P, 7)
         m = assembly_metrics(truth.part_pcs, pred[None], truth.gt_pose7, truth.geo_part_ids,
-                             truth.contact_points, truth.valid, with_diversity=False)
+                             truth.contact_points, truth.valid, with_diversity=False, sym=truth.sym)
         pa = float(m.part_correct.sum()) / max(m.n_parts, 1)
         shape.bglobal_pose7 = pred.numpy()
         shape.bglobal_text = f"B-Global (deterministic)\nSCD {float(m.scd[0]):.4f}\nPA {100 * pa:.0f}% · CA {100 * float(m.ca[0]):.0f}%"

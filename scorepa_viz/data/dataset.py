@@ -9,7 +9,7 @@ import torch
 
 from ..geometry import pose7_to_pose6
 from .h5format import ShapeFile
-from .process import MAX_PARTS, ShapeRecord
+from .process import MAX_PARTS, ShapeRecord, symmetry_of
 
 INSTANCE_DIM = 20
 
@@ -21,7 +21,8 @@ class Batch:
     part_pcs (B, P, N, 3) canonical clouds; poses7 (B, P, 7) ground truth (t, q wxyz);
     poses6 (B, P, 6) ground truth (t, Euler xyz); valid (B, P) bool; instance (B, P, 20) the
     official instance label (`instance_one_hot`); geo_part_ids (B, P) (-1 on padding);
-    contact_points (B, P, P, 4); order (B, P): the record's part index at each slot (-1 on padding).
+    contact_points (B, P, P, 4); order (B, P): the record's part index at each slot (-1 on padding);
+    sym (B, P, 3) mirror symmetry flags of each part's canonical cloud (0 on padding).
     """
 
     part_pcs: torch.Tensor
@@ -32,6 +33,7 @@ class Batch:
     geo_part_ids: torch.Tensor
     contact_points: torch.Tensor
     order: torch.Tensor
+    sym: torch.Tensor
 
     def to(self, device) -> "Batch":
         return Batch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
@@ -70,6 +72,7 @@ def collate(records: list[ShapeRecord], shuffle: bool = False, generator: torch.
     geo = torch.full((B, P), -1, dtype=torch.long)
     contacts = torch.zeros(B, P, P, 4)
     order = torch.full((B, P), -1, dtype=torch.long)
+    sym = torch.zeros(B, P, 3)
     for b, r in enumerate(records):
         n = r.num_parts
         if n > P:
@@ -84,7 +87,8 @@ def collate(records: list[ShapeRecord], shuffle: bool = False, generator: torch.
         instance[b, :n] = torch.from_numpy(instance_one_hot(geo_b))
         contacts[b, :n, :n] = torch.from_numpy(r.contact_points[idx][:, idx])
         order[b, :n] = perm
-    return Batch(pcs, poses7, pose7_to_pose6(poses7), valid, instance, geo, contacts, order)
+        sym[b, :n] = torch.from_numpy(symmetry_of(r)[idx])
+    return Batch(pcs, poses7, pose7_to_pose6(poses7), valid, instance, geo, contacts, order, sym)
 
 
 class PartDataset(torch.utils.data.Dataset):

@@ -16,7 +16,7 @@ from typing import Iterator
 
 import numpy as np
 
-from .process import ShapeRecord, compute_contact_points, validate_record
+from .process import ShapeRecord, compute_contact_points, part_symmetry, validate_record
 
 UNTRUSTED_MESSAGE = (
     "the DGL prepared-data .npy files are Python pickles, and loading a pickle runs arbitrary code; "
@@ -57,6 +57,8 @@ def read_dgl_shape(root: str | Path, shape_id: str, category: str, trust_pickle:
         pcs = np.asarray(data["part_pcs"], dtype=np.float32)
         poses = np.asarray(data["part_poses"], dtype=np.float32)
         geo = np.asarray(data["geo_part_ids"], dtype=np.int32)
+        # DGL's files carry the symmetry record; computed with the same criterion where one lacks it.
+        sym = np.asarray(data["sym"], dtype=np.float32) if "sym" in data else part_symmetry(pcs)
     except (KeyError, ValueError, OSError, AttributeError) as e:
         raise DGLError(f"{data_path}: not a DGL shape file ({e.__class__.__name__}: {e})") from None
     contact_path = root / "contact_points" / f"pairs_with_contact_points_{shape_id}_level{level}.npy"
@@ -65,7 +67,7 @@ def read_dgl_shape(root: str | Path, shape_id: str, category: str, trust_pickle:
     else:
         contacts = compute_contact_points(pcs, poses)
     rec = ShapeRecord(shape_id=str(shape_id), category=category.lower(), part_pcs=pcs, part_poses=poses,
-                      geo_part_ids=geo, contact_points=contacts)
+                      geo_part_ids=geo, contact_points=contacts, sym=sym)
     try:
         validate_record(rec, str(data_path))
     except ValueError as e:

@@ -4,7 +4,8 @@ Root attrs: format = "scorepa-viz-parts/1", category, split, and free-form prove
 Group "<shape_id>": datasets part_pcs f32 [P, 1000, 3], part_poses f32 [P, 7] (tx ty tz qw qx qy qz),
 geo_part_ids i32 [P], contact_points f32 [P, P, 4] (optional on read: computed from the ground truth
 when absent), optional part meshes (mesh_vertices f32 [V, 3], mesh_faces i32 [F, 3],
-mesh_vertex_counts i32 [P], mesh_face_counts i32 [P], faces indexed per part) and part_labels (str [P]);
+mesh_vertex_counts i32 [P], mesh_face_counts i32 [P], faces indexed per part), part_labels (str [P])
+and sym f32 [P, 3] (mirror symmetry flags; optional on read: computed from the clouds when absent);
 attrs category, shape_id.
 """
 
@@ -17,7 +18,7 @@ from typing import Iterable, Iterator
 import h5py
 import numpy as np
 
-from .process import ShapeRecord, compute_contact_points, validate_record
+from .process import ShapeRecord, compute_contact_points, part_symmetry, symmetry_of, validate_record
 
 FORMAT = "scorepa-viz-parts/1"
 
@@ -52,6 +53,7 @@ def _write_group(g: h5py.Group, rec: ShapeRecord) -> None:
     g.create_dataset("part_poses", data=rec.part_poses.astype(np.float32))
     g.create_dataset("geo_part_ids", data=rec.geo_part_ids.astype(np.int32))
     g.create_dataset("contact_points", data=rec.contact_points.astype(np.float32))
+    g.create_dataset("sym", data=symmetry_of(rec).astype(np.float32))
     if rec.meshes is not None:
         g.create_dataset("mesh_vertices", data=np.concatenate([v for v, _ in rec.meshes]).astype(np.float32))
         g.create_dataset("mesh_faces", data=np.concatenate([f for _, f in rec.meshes]).astype(np.int32))
@@ -147,11 +149,17 @@ def _read_group(g: h5py.Group, key: str, category: str, load_meshes: bool = True
     labels = None
     if "part_labels" in g:
         labels = [s.decode() if isinstance(s, bytes) else str(s) for s in g["part_labels"][()]]
+    if "sym" in g:
+        sym = np.asarray(g["sym"], dtype=np.float32)
+    elif pcs.ndim == 3 and pcs.shape[-1] == 3:
+        sym = part_symmetry(pcs)
+    else:
+        sym = None  # validate_record reports the bad clouds
     cat = g.attrs.get("category", category)
     return ShapeRecord(
         shape_id=str(g.attrs.get("shape_id", key)),
         category=cat.decode() if isinstance(cat, bytes) else str(cat),
         part_pcs=pcs, part_poses=poses,
         geo_part_ids=np.asarray(g["geo_part_ids"], dtype=np.int32),
-        contact_points=contacts, meshes=meshes, labels=labels,
+        contact_points=contacts, meshes=meshes, labels=labels, sym=sym,
     )

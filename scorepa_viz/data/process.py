@@ -7,7 +7,9 @@
   centre of its bounding box;
 - geo_part_ids: same semantic label and box sizes within 10 % share an id;
 - contact points [P, P, 4]: for each ordered pair, the closest point pair of the assembled clouds;
-  in contact when its squared distance < 1e-3; [flag, point on part i in part i's frame].
+  in contact when its squared distance < 1e-3; [flag, point on part i in part i's frame];
+- sym [P, 3]: sym[i, k] = 1 when part i's canonical cloud is mirror-symmetric about the plane
+  x_k = 0 (DGL's criterion, `part_symmetry`), so that a part placed mirrored counts as placed.
 """
 
 from __future__ import annotations
@@ -22,6 +24,10 @@ NUM_POINTS = 1000
 CONTACT_SQ_THRESHOLD = 1e-3
 GEO_EXTENT_TOLERANCE = 0.10
 MAX_PARTS = 20
+SYM_THRESHOLD = 0.025  # DGL: mirror distance over the sum of the two clouds' maximum radii
+# Points of a part mesh for its symmetry test: with 1000 random surface points the sampling noise
+# alone puts a perfectly symmetric box at ~0.03, over the threshold; at 5000 it is ~0.014.
+SYM_POINTS = 5000
 
 
 @dataclass(frozen=True)
@@ -31,7 +37,9 @@ class ShapeRecord:
     part_pcs (P, 1000, 3) float32 canonical clouds; part_poses (P, 7) float32 (t, q wxyz);
     geo_part_ids (P,) int32; contact_points (P, P, 4) float32;
     meshes: canonical (vertices (V, 3) float32, faces (F, 3) int32) per part, or None;
-    labels: semantic label per part, or None.
+    labels: semantic label per part, or None;
+    sym: (P, 3) float32 mirror symmetry flags (`part_symmetry`); None: computed when needed
+    (`symmetry_of`).
     """
 
     shape_id: str
@@ -42,10 +50,43 @@ class ShapeRecord:
     contact_points: np.ndarray
     meshes: list[tuple[np.ndarray, np.ndarray]] | None = None
     labels: list[str] | None = None
+    sym: np.ndarray | None = None
 
     @property
     def num_parts(self) -> int:
         return int(self.part_pcs.shape[0])
+
+
+def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD) -> np.ndarray:
+    """Mirror symmetry of canonical clouds (P, N, 3) -> (P, 3) float32 flags.
+
+    sym[i, k] = 1 when cloud i and its mirror image about the plane x_k = 0 are close: the mean
+    nearest-neighbour distance from the cloud to its mirror plus that from the mirror to the cloud,
+    over the sum of the two clouds' maximum radii, is below `threshold` (DGL's criterion).
+    Clouds of random surface points need a few thousand points for the criterion to hold on
+    symmetric parts (`SYM_POINTS`); processing tests the part mesh, not the stored cloud.
+    """
+    if part_pcs.ndim != 3 or part_pcs.shape[-1] != 3:
+        raise ValueError(f"part_pcs must have shape (P, N, 3), got {part_pcs.shape}")
+    out = np.zeros((part_pcs.shape[0], 3), dtype=np.float32)
+    for i, pc in enumerate(part_pcs.astype(np.float64)):
+        radius = float(np.linalg.norm(pc, axis=1).max())
+        if radius == 0:
+            out[i] = 1.0  # a point at the origin is its own mirror image
+            continue
+        tree = cKDTree(pc)
+        for k in range(3):
+            mirror = pc.copy()
+            mirror[:, k] = -mirror[:, k]
+            there = tree.query(mirror)[0].mean()
+            back = cKDTree(mirror).query(pc)[0].mean()
+            out[i, k] = float((there + back) / (2 * radius) < threshold)  # a mirror has the same radius
+    return out
+
+
+def symmetry_of(rec: "ShapeRecord") -> np.ndarray:
+    """rec.sym, or computed from its clouds when the record has none (P, 3) float32."""
+    return rec.sym if rec.sym is not None else part_symmetry(rec.part_pcs)
 
 
 def _matrix_to_quat_wxyz(r: np.ndarray) -> np.ndarray:
@@ -116,7 +157,9 @@ def process_raw_shape(raw, shape_id: str, seed: int) -> ShapeRecord:
         canon = part.template.copy()
         canon.apply_transform(to_box)
         pts, _ = trimesh.sample.sample_surface(canon, NUM_POINTS, seed=rng)
-        templates[part.template_key] = (to_box, np.asarray(extents, dtype=np.float64), canon, pts)
+        dense, _ = trimesh.sample.sample_surface(canon, SYM_POINTS, seed=rng)
+        templates[part.template_key] = (to_box, np.asarray(extents, dtype=np.float64), canon, pts,
+                                        part_symmetry(dense[None])[0])
 
     poses_m = [part.transform @ np.linalg.inv(templates[part.template_key][0]) for part in parts]
     extents = np.stack([templates[p.template_key][1] for p in parts])
@@ -145,6 +188,7 @@ def process_raw_shape(raw, shape_id: str, seed: int) -> ShapeRecord:
         contact_points=compute_contact_points(part_pcs, part_poses),
         meshes=meshes,
         labels=labels,
+        sym=np.stack([templates[p.template_key][4] for p in parts]),
     )
 
 
@@ -158,6 +202,7 @@ def validate_record(rec: ShapeRecord, where: str) -> None:
         (rec.part_poses.shape == (P, 7), f"part_poses must be [{P}, 7], got {list(rec.part_poses.shape)}"),
         (rec.geo_part_ids.shape == (P,), f"geo_part_ids must be [{P}], got {list(rec.geo_part_ids.shape)}"),
         (rec.contact_points.shape == (P, P, 4), f"contact_points must be [{P}, {P}, 4], got {list(rec.contact_points.shape)}"),
+        (rec.sym is None or rec.sym.shape == (P, 3), f"sym must be [{P}, 3], got {None if rec.sym is None else list(rec.sym.shape)}"),
     ]
     for ok, msg in checks:
         if not ok:
