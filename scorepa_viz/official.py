@@ -1,0 +1,183 @@
+"""The official Score-PA implementation's trained models (J-F-Cheng/Score-PA_Score-based-3D-Part-Assembly).
+
+Its `pretrained_models/{chair,table,lamp}.pth` are plain `torch.save(network.state_dict())` files of
+its `Network` class, which computes the same function as our `ScoreNet` with
+`ModelConfig(pointnet_channels=(64, 64, 64, 128, 1024), encoder_points=1000, graph="official",
+instance_label="official")` and `feat_len` its constructor argument (256 in the paper). Only the
+key names differ; `official_pairs` is the whole mapping. Files are read with
+`torch.load(weights_only=True)`: tensors and containers only, nothing a pickle could run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import re
+from collections import OrderedDict
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+
+from .model import ModelConfig, ScoreNet
+from .sde import VESDE
+
+OFFICIAL_POINTNET = (64, 64, 64, 128, 1024)  # MLP2.conv1..conv5, fixed in the official code
+OFFICIAL_POINTS = 1000  # the official encoder max-pools over all 1000 points of a DGL part cloud
+OFFICIAL_INSTANCE_DIM = 20  # Network.instance_label_dim
+OFFICIAL_EDGECONVS = 3
+POSE_DIM = 6  # Network(input_dim=6): translation xyz then Euler xyz
+
+_LINEAR = ("weight", "bias")
+_BATCHNORM = ("weight", "bias", "running_mean", "running_var", "num_batches_tracked")
+
+
+class OfficialImportError(ValueError):
+    """A file that is not the official Network's state dict; the one-line message names the key."""
+
+
+class OfficialExportError(ValueError):
+    """A model the official Network can't represent."""
+
+
+def official_pairs(num_convs: int = OFFICIAL_EDGECONVS) -> list[tuple[str, str]]:
+    """(official key, our key) for every entry of the official Network's state dict, in its order.
+
+    EdgeConv(self.mlpK) registers the same Sequential a second time as `convK.nn`, and
+    `state_dict()` does not de-duplicate shared modules, so each EdgeConv weight is stored under
+    both `mlpK.*` and `convK.nn.*`: two official keys map to one of ours.
+    """
+    enc, pointnet = "cloud_point_encoder", "part_encoder.point_mlp"
+    pairs = []
+    for k in range(len(OFFICIAL_POINTNET)):  # our point_mlp is (Conv1d, BatchNorm1d, ReLU) triples
+        pairs += [(f"{enc}.conv{k + 1}.{p}", f"{pointnet}.{3 * k}.{p}") for p in _LINEAR]
+    for k in range(len(OFFICIAL_POINTNET)):
+        pairs += [(f"{enc}.bn{k + 1}.{p}", f"{pointnet}.{3 * k + 1}.{p}") for p in _BATCHNORM]
+    pairs += [(f"{enc}.mlp1.{p}", f"part_encoder.head.0.{p}") for p in _LINEAR]
+    pairs += [(f"{enc}.bn6.{p}", f"part_encoder.head.1.{p}") for p in _BATCHNORM]
+    pairs += [(f"x_encoder.{p}", f"pose_encoder.{p}") for p in _LINEAR]
+    for k in range(num_convs):
+        for prefix in (f"mlp{k + 1}", f"conv{k + 1}.nn"):
+            for idx, lin in ((0, "lin1"), (2, "lin2")):  # Sequential(Linear, ReLU, Linear)
+                pairs += [(f"{prefix}.{idx}.{p}", f"convs.{k}.{lin}.{p}") for p in _LINEAR]
+    pairs += [("t_embed.0.W", "time_embed.0.W")]  # an nn.Parameter(requires_grad=False) there, a buffer here
+    pairs += [(f"t_embed.1.{p}", f"time_embed.1.{p}") for p in _LINEAR]
+    return pairs
+
+
+def official_config(feat_len: int = 256) -> ModelConfig:
+    """Our config of the official Network(conf) with conf.feat_len = feat_len."""
+    return ModelConfig(feat_len=feat_len, pointnet_channels=OFFICIAL_POINTNET, instance_dim=OFFICIAL_INSTANCE_DIM,
+                       num_edgeconv=OFFICIAL_EDGECONVS, encoder_points=OFFICIAL_POINTS, graph="official",
+                       instance_label="official")
+
+
+def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    """torch.load(weights_only=True) -> the state dict, or OfficialImportError in one line."""
+    name = path.name
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        glob = re.search(r"GLOBAL (\S+)", str(e))
+        why = f"it needs {glob.group(1)}, which a weights-only load never runs" if glob else "not a torch.save file"
+        raise OfficialImportError(f"{name}: not a plain state dict of tensors ({why})") from None
+    except Exception as e:  # a truncated or foreign file fails anywhere inside the unpickler (IndexError, EOFError...)
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise OfficialImportError(f"{name}: can't read it as a torch.save file ({first})") from None
+    if not isinstance(obj, Mapping):
+        raise OfficialImportError(f"{name}: holds a {type(obj).__name__}, not a state dict (a dict of tensors)")
+    for k, v in obj.items():
+        if not isinstance(k, str) or not isinstance(v, torch.Tensor):
+            raise OfficialImportError(f"{name}: entry {k!r} is a {type(v).__name__}, not a tensor; not a state dict")
+    return dict(obj)
+
+
+def _feat_len(sd: dict[str, torch.Tensor], name: str) -> int:
+    """The official constructor's feat_len, read off x_encoder.weight: (feat_len, 6)."""
+    w = sd.get("x_encoder.weight")
+    if w is None:
+        raise OfficialImportError(f"{name}: missing key 'x_encoder.weight' (not the official Score-PA Network)")
+    if w.dim() != 2 or w.shape[1] != POSE_DIM or w.shape[0] < 2 or w.shape[0] % 2:
+        raise OfficialImportError(f"{name}: key 'x_encoder.weight' has shape {list(w.shape)}, "
+                                  f"expected [feat_len, {POSE_DIM}] with an even feat_len")
+    return int(w.shape[0])
+
+
+def import_official(path: str | os.PathLike, category: str, sde: VESDE = VESDE()) -> tuple[ScoreNet, dict]:
+    """An official `.pth` -> (our ScoreNet in eval mode, checkpoint meta for `save_checkpoint`).
+
+    sde: the official run's --sigma (25, its default, for the shipped models).
+    Every key must be there with the official shape, and nothing else: OfficialImportError otherwise.
+    """
+    path = Path(path)
+    name = path.name
+    if not path.is_file():
+        raise OfficialImportError(f"{path}: no such file")
+    sd = _load_tensors(path)
+    model = ScoreNet(official_config(_feat_len(sd, name)), sde)
+    ours = model.state_dict()
+    pairs = official_pairs()
+    expected = [off for off, _ in pairs]
+    missing = [k for k in expected if k not in sd]
+    if missing:
+        more = f" and {len(missing) - 1} more" if len(missing) > 1 else ""
+        raise OfficialImportError(f"{name}: missing key {missing[0]!r}{more} (not the official Score-PA Network)")
+    unexpected = sorted(set(sd) - set(expected))
+    if unexpected:
+        more = f" and {len(unexpected) - 1} more" if len(unexpected) > 1 else ""
+        raise OfficialImportError(f"{name}: unexpected key {unexpected[0]!r}{more} (not the official Score-PA Network)")
+    tensors: dict[str, torch.Tensor] = {}
+    for off, our in pairs:
+        v, want = sd[off], ours[our]
+        if v.shape != want.shape:
+            raise OfficialImportError(f"{name}: key {off!r} has shape {list(v.shape)}, "
+                                      f"feat_len {model.config.feat_len} needs {list(want.shape)}")
+        if v.is_floating_point() != want.is_floating_point():
+            raise OfficialImportError(f"{name}: key {off!r} has dtype {v.dtype}, expected {want.dtype}")
+        if our in tensors:  # the convK.nn alias of mlpK: one shared module in the official Network
+            if not torch.equal(tensors[our], v):
+                first = next(o for o, u in pairs if u == our)
+                raise OfficialImportError(f"{name}: key {off!r} differs from {first!r}; the official Network stores "
+                                          "one module under both names")
+            continue
+        tensors[our] = v
+    model.load_state_dict(tensors, strict=True)
+    model.eval()
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    meta = {"category": category.lower(),
+            "provenance": {"source": "official Score-PA", "file": name, "sha256": digest}}
+    return model, meta
+
+
+def export_official(model: torch.nn.Module, path: str | os.PathLike) -> dict:
+    """Write model as a state dict the official Network loads (`load_state_dict(torch.load(path))`).
+
+    Returns the official test.py flags the file needs ({"feat_len": ..., "sigma": ...}): the official
+    code takes both on its command line and the file does not store them.
+    """
+    if not isinstance(model, ScoreNet):
+        raise OfficialExportError(f"only a Score-PA score network can be exported, not a {type(model).__name__}")
+    c = model.config
+    wrong = [f"{field}={got!r} (official: {want!r})" for field, got, want in (
+        ("graph", c.graph, "official"), ("instance_label", c.instance_label, "official"),
+        ("pointnet_channels", tuple(c.pointnet_channels), OFFICIAL_POINTNET),
+        ("instance_dim", c.instance_dim, OFFICIAL_INSTANCE_DIM), ("num_edgeconv", c.num_edgeconv, OFFICIAL_EDGECONVS),
+        ("encoder_points", c.encoder_points, OFFICIAL_POINTS)) if got != want]
+    if c.feat_len % 2:
+        wrong.append(f"feat_len={c.feat_len} (the official time embedding needs an even feat_len)")
+    if wrong:
+        raise OfficialExportError("the official Network can't represent this model: " + ", ".join(wrong))
+    sd = model.state_dict()
+    shared: dict[str, torch.Tensor] = {}  # mlpK and convK.nn share storage, as in a file the official code saved
+    out = OrderedDict()
+    for off, our in official_pairs():
+        if our not in shared:
+            shared[our] = sd[our].detach().cpu().clone().contiguous()
+        out[off] = shared[our]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial")
+    torch.save(out, tmp)
+    os.replace(tmp, path)
+    return {"feat_len": c.feat_len, "sigma": model.sde.sigma}
