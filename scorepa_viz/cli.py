@@ -2,6 +2,7 @@
 
     scorepa-viz --category chair                      launch the viewer (same as `scorepa-viz view ...`)
     scorepa-viz data generate|convert-dgl|preview     datasets
+    scorepa-viz data import-mesh FILE... --out F      your own furniture (GLB/GLTF/OBJ/PLY, a file a shape)
     scorepa-viz train --category chair                train (or `--model bglobal`)
     scorepa-viz eval --category chair                 the paper's Table 1 / Table 2 forms
     scorepa-viz record ... / replay <file>            videos and standalone replays
@@ -107,6 +108,33 @@ def data_preview(file: Path, out: Path, num: int = 16, cols: int = 4) -> None:
     print(f"wrote {render_grid([f[i] for i in range(min(num, len(f)))], out, cols=cols)}")
 
 
+def data_import_mesh(files: tyro.conf.Positional[list[Path]], category: Category, out: Path,
+                     up: Literal["y", "z", "x"] = "y", units: Literal["m", "cm", "mm", "in"] = "m",
+                     scale: Optional[float] = None, split_connected: bool = False, seed: int = 0) -> None:
+    """Import your own furniture: each GLB/GLTF/OBJ/PLY file becomes one shape, one node/mesh per part.
+
+    Args:
+        files: the mesh files; OBJ parts are its groups or objects.
+        category: chair, table or lamp.
+        out: the HDF5 file to write.
+        up: the files' up axis, turned into our +y.
+        units: the files' length unit.
+        scale: factor to metres, instead of --units.
+        split_connected: parts are the connected components of the meshes (one welded mesh, e.g. a PLY).
+        seed: point-sampling seed; file i uses seed + i.
+    """
+    from .data.h5format import write_shapes
+    from .data.mesh_import import import_mesh_files, unit_scale
+
+    if scale is not None and units != "m":
+        raise UserError("pass --scale or --units, not both")
+    recs = import_mesh_files(files, category, seed=seed, up=up, to_metres=unit_scale(units, scale),
+                             split_connected=split_connected)
+    n = write_shapes(out, recs, category=category, split="test",
+                     attrs={"source": "mesh-import", "files": "\n".join(map(str, files)), "up": up})
+    print(f"wrote {n} {category} shapes ({sum(r.num_parts for r in recs)} parts) to {out}")
+
+
 # -- train / eval ---------------------------------------------------------------------------------
 def train_cmd(cfg: "TrainConfig") -> None:  # noqa: F821 (resolved at call time)
     from .train import train
@@ -119,7 +147,8 @@ def train_cmd(cfg: "TrainConfig") -> None:  # noqa: F821 (resolved at call time)
 
 def _run_data(argv: list[str]) -> None:
     tyro.extras.subcommand_cli_from_dict(
-        {"generate": data_generate, "convert-dgl": data_convert_dgl, "preview": data_preview},
+        {"generate": data_generate, "convert-dgl": data_convert_dgl, "preview": data_preview,
+         "import-mesh": data_import_mesh},
         args=argv, prog="scorepa-viz data")
 
 
@@ -176,8 +205,51 @@ def _run_replay(argv: list[str]) -> None:
     tyro.cli(replay_cmd, args=argv, prog="scorepa-viz replay")
 
 
+# -- the official implementation's models ---------------------------------------------------------
+def import_official_cmd(path: tyro.conf.Positional[Path], category: Category, out: Optional[Path] = None) -> None:
+    """Convert a model of the official Score-PA code (pretrained_models/<category>.pth) to our checkpoint.
+
+    Args:
+        path: the official .pth, a plain state dict of its `Network` (loaded weights-only: no pickled code runs).
+        category: chair, table or lamp: what the model was trained on.
+        out: the checkpoint to write (default: checkpoints/<category>_official.safetensors).
+    """
+    from .checkpoint import save_checkpoint
+    from .official import import_official
+    from .paths import CHECKPOINT_DIR
+
+    model, meta = import_official(path, category)
+    out = out if out is not None else CHECKPOINT_DIR / f"{category}_official.safetensors"
+    save_checkpoint(out, model, meta)
+    print(f"wrote {out} (feat_len {model.config.feat_len}, sha256 {meta['provenance']['sha256'][:12]}...)")
+
+
+def export_official_cmd(checkpoint: tyro.conf.Positional[Path], out: Path) -> None:
+    """Write a Score-PA checkpoint as a state dict the official code's `Network` loads.
+
+    Args:
+        checkpoint: our .safetensors checkpoint (graph and instance label "official", the paper's encoder).
+        out: the .pth to write.
+    """
+    from .checkpoint import load_checkpoint
+    from .official import export_official
+
+    flags = export_official(load_checkpoint(checkpoint, kind="score").model, out)
+    print(f"wrote {out}; the official test.py loads it with --model_dir {out} "
+          + " ".join(f"--{k} {v:g}" for k, v in flags.items()))
+
+
+def _run_import_official(argv: list[str]) -> None:
+    tyro.cli(import_official_cmd, args=argv, prog="scorepa-viz import-official")
+
+
+def _run_export_official(argv: list[str]) -> None:
+    tyro.cli(export_official_cmd, args=argv, prog="scorepa-viz export-official")
+
+
 COMMANDS = {"data": _run_data, "train": _run_train, "eval": _run_eval, "view": _run_view,
-            "record": _run_record, "replay": _run_replay}
+            "record": _run_record, "replay": _run_replay,
+            "import-official": _run_import_official, "export-official": _run_export_official}
 
 
 def main(argv: list[str]) -> int:
