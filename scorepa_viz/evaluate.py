@@ -4,16 +4,26 @@ Each method samples K assemblies per test shape; quality uses minimum matching o
 (min SCD, best PA, best CA per shape), diversity uses QDS / WQDS over the K x K sample pairs.
 Method names follow the paper: FPC-S means FPC with N + C_F = S update steps, e.g. fpc-300 is
 N = 250, C_F = 50.
+
+Two protocols score the same predictions: "ours" (`scorepa_viz.metrics`) and "official"
+(`scorepa_viz.metrics_official`, the authors' test code with its quirks). `--predictions-out` keeps
+every predicted pose so that others can score them with their own code.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import subprocess
+import tempfile
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal, Optional
 
+import h5py
+import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -24,11 +34,14 @@ from .data.dataset import collate
 from .data.h5format import ShapeFile
 from .geometry import pose6_to_pose7
 from .metrics import AssemblyMetrics, MetricTotals, assembly_metrics, pairwise_shape_chamfer
+from .metrics_official import BATCH_SIZE, OfficialTotals, official_batch_metrics
 from .model import ScoreNet
-from .paths import default_checkpoint, test_split
+from .paths import REPO_ROOT, default_checkpoint, test_split
 from .samplers import SamplerConfig, default_snr
 
 DIVERSITY_POINTS = 250  # points per part for the K x K SCD of QDS / WQDS (cost: K^2 / 2 chamfers)
+PROTOCOLS = ("ours", "official")
+PREDICTIONS_FORMAT = "scorepa-viz-predictions"
 
 
 @dataclass(frozen=True)
@@ -52,7 +65,7 @@ def table2_methods(category: str, pc_steps: tuple[int, ...] = (300, 400, 500)) -
 def shape_metrics(batch, pred7: torch.Tensor) -> AssemblyMetrics:
     """Metrics of K predictions (K, P, 7) of the single shape in `batch`, with diversity on a point subset."""
     m = assembly_metrics(batch.part_pcs[0], pred7, batch.poses7[0], batch.geo_part_ids[0],
-                         batch.contact_points[0], batch.valid[0], with_diversity=False)
+                         batch.contact_points[0], batch.valid[0], with_diversity=False, sym=batch.sym[0])
     if pred7.shape[0] > 1:
         sub = batch.part_pcs[0][:, :DIVERSITY_POINTS]
         between = pairwise_shape_chamfer(sub, m.matched_pose7, batch.valid[0])
@@ -61,17 +74,36 @@ def shape_metrics(batch, pred7: torch.Tensor) -> AssemblyMetrics:
     return replace(m, scd_between=between)
 
 
+def in_dataset_order(record, batch, pred7: torch.Tensor):
+    """The unshuffled one-shape Batch of `record` and predictions (K, P, 7) of the shuffled `batch`
+    put back in the record's part order -> (Batch, (K, n, 7))."""
+    n = record.num_parts
+    order = batch.order[0, :n]  # record part index at each shuffled slot
+    out = torch.empty(pred7.shape[0], n, 7, dtype=pred7.dtype)
+    out[:, order] = pred7[:, :n]
+    return collate([record]), out
+
+
 def evaluate_method(model: torch.nn.Module, file: ShapeFile, method: Method, samples: int, seed: int,
-                    max_shapes: int | None = None, progress: bool = True) -> dict:
-    """One row of a table: {"method", "scd", "pa", "ca", "qds", "wqds", "seconds_per_shape", ...}."""
+                    max_shapes: int | None = None, progress: bool = True, protocols: tuple[str, ...] = ("ours",),
+                    official_batch_size: int = BATCH_SIZE, predictions: dict | None = None) -> list[dict]:
+    """Rows of a table, one per protocol: {"method", "protocol", "scd", "pa", "ca", "qds", "wqds",
+    "seconds_per_shape", ...}. `predictions`, when given, receives shape id -> (K, P, 7) float32
+    predicted poses in the dataset's part order."""
+    unknown = sorted(set(protocols) - set(PROTOCOLS))
+    if unknown:
+        raise ValueError(f"unknown protocol(s) {', '.join(unknown)}; choose from {', '.join(PROTOCOLS)}")
     n = len(file) if max_shapes is None else min(max_shapes, len(file))
     totals = MetricTotals()
+    official = OfficialTotals(batch_size=official_batch_size)
     gen = torch.Generator().manual_seed(seed)
     shuffle_gen = torch.Generator().manual_seed(seed + 1)
+    match_gen = torch.Generator().manual_seed(seed + 2)  # the official matching's random subsamples
     sampling_time = 0.0
     for i in tqdm(range(n), desc=method.name, disable=not progress):
+        record = file[i]
         # The input parts come in random order, as in the paper's test protocol.
-        batch = collate([file[i]], shuffle=True, generator=shuffle_gen)
+        batch = collate([record], shuffle=True, generator=shuffle_gen)
         t0 = time.perf_counter()
         with torch.inference_mode():
             if method.sampler is None:
@@ -79,12 +111,27 @@ def evaluate_method(model: torch.nn.Module, file: ShapeFile, method: Method, sam
             else:
                 pred7 = pose6_to_pose7(assemble(model, batch, method.sampler, samples, gen)[0])
         sampling_time += time.perf_counter() - t0
-        totals.add(shape_metrics(batch, pred7))
-    s = totals.summary()
-    return {"method": method.name, **{k: s[k] for k in ("scd", "pa", "ca", "qds", "wqds")},
-            "seconds_per_shape": sampling_time / n, "shapes": n,
-            "samples": samples if method.sampler is not None else 1,
-            "sampler": asdict(method.sampler) if method.sampler else None}
+        if "ours" in protocols:
+            totals.add(shape_metrics(batch, pred7))
+        if "official" in protocols or predictions is not None:
+            # The official code scores (and we store) predictions in the dataset's part order.
+            plain, pred_plain = in_dataset_order(record, batch, pred7)
+            if predictions is not None:
+                predictions[record.shape_id] = pred_plain.float().numpy()
+            if "official" in protocols:
+                official.add(official_batch_metrics(plain.part_pcs, plain.poses7, plain.valid, plain.geo_part_ids,
+                                                    plain.contact_points, pred_plain[:, None], match_gen))
+    common = {"seconds_per_shape": sampling_time / n, "shapes": n,
+              "samples": samples if method.sampler is not None else 1,
+              "sampler": asdict(method.sampler) if method.sampler else None}
+    rows = []
+    for protocol in PROTOCOLS:
+        if protocol in protocols:
+            s = (totals if protocol == "ours" else official).summary()
+            extra = {"official_batch_size": official_batch_size} if protocol == "official" else {}
+            rows.append({"method": method.name, "protocol": protocol,
+                         **{k: s[k] for k in ("scd", "pa", "ca", "qds", "wqds")}, **common, **extra})
+    return rows
 
 
 def format_table(results: list[dict]) -> str:
@@ -100,7 +147,8 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
              bglobal_checkpoint: Optional[Path] = None, data: Optional[Path] = None, samples: int = 10,
              sampler_sweep: bool = False, shapes: Optional[int] = None, seed: int = 0,
              json_out: Optional[Path] = None, threads: Optional[int] = None,
-             methods: Optional[tuple[str, ...]] = None) -> None:
+             methods: Optional[tuple[str, ...]] = None, protocol: Literal["ours", "official", "both"] = "ours",
+             official_batch_size: int = BATCH_SIZE, predictions_out: Optional[Path] = None) -> None:
     """Evaluate on the fixed test split: Table 1 form (Score-PA FPC-300 and B-Global), or Table 2 (--sampler-sweep).
 
     Args:
@@ -112,14 +160,20 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
         sampler_sweep: the Table 2 form: PC at several N, FPC without decay, FPC-200/250/300.
         shapes: evaluate only the first this many shapes.
         seed: sampling seed.
-        json_out: write every number and the exact settings here.
+        json_out: write every number and the exact settings here (paths relative to the project root).
         threads: torch CPU threads.
         methods: run only these rows (e.g. fpc-300 b-global pc-300); default: all rows of the form.
+        protocol: ours (scorepa_viz.metrics), official (the authors' test code, quirks included) or both.
+        official_batch_size: shapes per batch of the official protocol, whose CA takes the best of K per batch.
+        predictions_out: write every sample's predicted poses to this HDF5 file (written atomically).
     """
     if threads:
         torch.set_num_threads(threads)
     if samples < 1:
         raise ValueError(f"--samples must be >= 1, got {samples}")
+    if official_batch_size < 1:
+        raise ValueError(f"--official-batch-size must be >= 1, got {official_batch_size}")
+    protocols = PROTOCOLS if protocol == "both" else (protocol,)
     data = data or test_split(category)
     file = ShapeFile(data, category=category, load_meshes=False)
     ckpt = checkpoint or default_checkpoint(category)
@@ -132,23 +186,100 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
     if unknown:
         raise ValueError(f"unknown method(s) {', '.join(unknown)} for this form; choose from {', '.join(known)}")
     wanted = lambda name: methods is None or name in methods  # noqa: E731
+    predictions: dict[str, dict] = {}  # method -> {"poses": {shape id: (K, P, 7)}, "attrs": {...}}
+
+    def run(model, method, k, path):
+        poses = {} if predictions_out else None
+        results.extend(evaluate_method(model, file, method, k, seed, shapes, protocols=protocols,
+                                       official_batch_size=official_batch_size, predictions=poses))
+        if predictions_out:
+            predictions[method.name] = {"poses": poses, "attrs": {
+                "samples": k, "sampler": json.dumps(asdict(method.sampler) if method.sampler else None),
+                "checkpoint": project_path(path), "checkpoint_sha256": sha256_file(path)}}
+
     for method in rows:
         if wanted(method.name):
-            results.append(evaluate_method(loaded.model, file, method, samples, seed, shapes))
+            run(loaded.model, method, samples, ckpt)
     bg_path = bglobal_checkpoint or default_checkpoint(category, "bglobal")
     if not sampler_sweep and wanted("b-global") and (bglobal_checkpoint or bg_path.exists()):
         bg = load_checkpoint(bg_path, category=category, kind="bglobal")
-        results.append(evaluate_method(bg.model, file, Method("b-global", None), 1, seed, shapes))
-    print(format_table(results))
+        run(bg.model, Method("b-global", None), 1, bg_path)
+    for p in protocols:
+        print(f"protocol: {p}")
+        print(format_table([r for r in results if r["protocol"] == p]))
+    commit = git_commit()
+    used_bglobal = any(r["method"] == "b-global" for r in results)
+    if predictions_out:
+        write_predictions(predictions_out, predictions, {
+            "format": PREDICTIONS_FORMAT, "version": 1, "category": category, "data": project_path(data),
+            "seed": seed, "shuffle_seed": seed + 1, "checkpoint": project_path(ckpt),
+            "checkpoint_sha256": sha256_file(ckpt), "git_commit": commit or "",
+            "poses": "per method group, one (K, P, 7) float32 dataset per shape id: tx ty tz qw qx qy qz, "
+                     "parts in the dataset's order"})
+        print(f"wrote {predictions_out}")
     if json_out:
-        settings = {"category": category, "data": str(data), "checkpoint": str(ckpt),
-                    "bglobal_checkpoint": str(bg_path) if any(r["method"] == "b-global" for r in results) else None,
+        settings = {"category": category, "data": project_path(data), "checkpoint": project_path(ckpt),
+                    "checkpoint_sha256": sha256_file(ckpt),
+                    "bglobal_checkpoint": project_path(bg_path) if used_bglobal else None,
+                    "bglobal_checkpoint_sha256": sha256_file(bg_path) if used_bglobal else None,
                     "samples": samples, "seed": seed, "shapes": results[0]["shapes"] if results else 0,
                     "threads": torch.get_num_threads(), "diversity_points_per_part": DIVERSITY_POINTS,
-                    "form": "table2" if sampler_sweep else "table1"}
+                    "form": "table2" if sampler_sweep else "table1", "protocols": list(protocols),
+                    "official_batch_size": official_batch_size, "official_match_seed": seed + 2,
+                    "predictions_out": project_path(predictions_out) if predictions_out else None,
+                    "git_commit": commit}
         Path(json_out).parent.mkdir(parents=True, exist_ok=True)
         Path(json_out).write_text(json.dumps({"results": results, "settings": settings}, indent=2) + "\n")
         print(f"wrote {json_out}")
+
+
+def project_path(path: Path) -> str:
+    """`path` relative to the project root; just its file name when it lies outside (no machine paths)."""
+    path = Path(path).resolve()
+    try:
+        return path.relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return path.name
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def git_commit() -> str | None:
+    """`git rev-parse HEAD` of the project, or None when it is not a git checkout (or git is missing)."""
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (r.stdout.strip() or None) if r.returncode == 0 else None
+
+
+def write_predictions(path: Path, predictions: dict[str, dict], attrs: dict) -> None:
+    """Write {method: {"poses": {shape id: (K, P, 7)}, "attrs": {...}}} to HDF5 at `path`, atomically:
+    /<method>/<shape id> datasets, `attrs` on the file and each method's attrs on its group."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update(attrs)
+            for name, entry in predictions.items():
+                g = f.create_group(name)
+                g.attrs.update(entry["attrs"])
+                for shape_id, poses in entry["poses"].items():
+                    if "/" in shape_id:
+                        raise ValueError(f"shape id {shape_id!r} cannot name an HDF5 dataset")
+                    g.create_dataset(shape_id, data=np.asarray(poses, dtype=np.float32))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _check_part_count(file: ShapeFile, model: torch.nn.Module, where: Path) -> None:

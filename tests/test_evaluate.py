@@ -70,3 +70,55 @@ def test_a_shape_with_more_parts_than_the_model_takes_is_a_clear_error(setup, tm
                         str(tmp_path / "chair.safetensors"), "--data", str(setup / "chair.h5")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "the model takes at most 2" in r.stderr and str(setup / "chair.h5") in r.stderr
+
+
+def test_protocol_both_prints_both_tables_and_tags_every_row(setup, tmp_path):
+    out = tmp_path / "both.json"
+    r = run_eval(setup, "--protocol", "both", "--methods", "fpc-300", "--shapes", "1", "--json", out)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(out.read_text())
+    assert [(m["method"], m["protocol"]) for m in res["results"]] == [("fpc-300", "ours"), ("fpc-300", "official")]
+    official = res["results"][1]
+    assert official["official_batch_size"] == 4 and 0 <= official["pa"] <= 100 and official["scd"] >= 0
+    assert "protocol: ours" in r.stdout and "protocol: official" in r.stdout
+    settings = res["settings"]
+    assert settings["protocols"] == ["ours", "official"] and "git_commit" in settings
+    assert settings["data"] == "chair.h5" and settings["checkpoint"] == "chair.safetensors"  # outside the project: names only
+    assert not any(isinstance(v, str) and v.startswith("/") for v in settings.values())
+
+
+def test_predictions_out_holds_every_sample_in_the_dataset_order_and_rescores_to_the_table(setup, tmp_path):
+    import hashlib
+
+    import h5py
+    import torch
+
+    from scorepa_viz.data.dataset import collate
+    from scorepa_viz.data.h5format import ShapeFile
+    from scorepa_viz.metrics_official import OfficialTotals, official_batch_metrics
+
+    preds, out = tmp_path / "sub" / "preds.h5", tmp_path / "p.json"
+    r = run_eval(setup, "--protocol", "official", "--methods", "fpc-300", "--seed", "3",
+                 "--predictions-out", preds, "--json-out", out)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert [p.name for p in preds.parent.iterdir()] == ["preds.h5"]  # no temp file left behind
+    row = json.loads(out.read_text())["results"][0]
+    data = ShapeFile(setup / "chair.h5", load_meshes=False)
+    totals, gen = OfficialTotals(), torch.Generator().manual_seed(3 + 2)
+    with h5py.File(preds, "r") as f:
+        assert f.attrs["seed"] == 3 and f.attrs["category"] == "chair"
+        assert f.attrs["checkpoint_sha256"] == hashlib.sha256((setup / "chair.safetensors").read_bytes()).hexdigest()
+        g = f["fpc-300"]
+        assert json.loads(g.attrs["sampler"])["steps"] == 250 and g.attrs["samples"] == 2
+        assert sorted(g.keys()) == sorted(data.keys)
+        for i in range(len(data)):
+            rec = data[i]
+            poses = torch.from_numpy(g[rec.shape_id][()])
+            assert poses.shape == (2, rec.num_parts, 7)
+            b = collate([rec])
+            totals.add(official_batch_metrics(b.part_pcs, b.poses7, b.valid, b.geo_part_ids, b.contact_points,
+                                              poses[:, None], gen))
+    s = totals.summary()
+    # Only poses in the dataset's part order score the same as the table.
+    for key in ("scd", "pa", "ca", "qds", "wqds"):
+        assert s[key] == pytest.approx(row[key], rel=1e-6, abs=1e-12)
