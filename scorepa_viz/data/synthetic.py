@@ -218,14 +218,25 @@ def _chance(rng: np.random.Generator, p: float) -> bool:
 
 
 class _Builder:
-    """Collects parts; copies of one template object automatically share a template key."""
+    """Collects parts; copies of one template object automatically share a template key.
 
-    def __init__(self, category: str, family: str):
+    soft: edge rounding of box parts, as a fraction of each box's smallest half extent (0: sharp
+    edges); every copy of a template gets the same rounded template, so copies stay equivalent.
+    """
+
+    def __init__(self, category: str, family: str, soft: float = 0.0):
         self.category, self.family = category, family
+        self.soft = soft
         self._parts: list[tuple[trimesh.Trimesh, np.ndarray, str]] = []
         self._keys: dict[int, int] = {}
+        self._rounded: dict[int, trimesh.Trimesh] = {}
 
     def add(self, template: trimesh.Trimesh, transform: np.ndarray, label: str) -> None:
+        if self.soft > 0 and _is_box(template):
+            if id(template) not in self._rounded:
+                ext = np.ptp(template.vertices, axis=0)
+                self._rounded[id(template)] = _rounded_box(ext, self.soft * ext.min() / 2)
+            template = self._rounded[id(template)]
         self._keys.setdefault(id(template), len(self._keys))
         self._parts.append((template, np.asarray(transform, float), label))
 
@@ -251,12 +262,36 @@ class _Builder:
 # --------------------------------------------------------------------------- shared furniture bits
 
 
+def _turned(half: float, length: float, sections: int = 16) -> trimesh.Trimesh:
+    """A lathe-turned leg along +y: a square-ish top block, beads and a taper to the foot."""
+    s = np.linspace(0.0, 1.0, 25)  # 0 at the foot, 1 at the top
+    radius = half * (0.62 + 0.3 * s + 0.16 * np.abs(np.sin(4.5 * np.pi * s)) * (s < 0.8))
+    radius[s >= 0.8] = half
+    ys = (s - 0.5) * length
+    profile = [(0.0, ys[0])] + list(zip(radius, ys)) + [(0.0, ys[-1])]
+    return _revolved(profile, sections)
+
+
 def _leg_template(style: str, half: float, length: float) -> trimesh.Trimesh:
     if style == "box":
         return _box(2 * half, length, 2 * half)
     if style == "taper":
         return _frustum(half * 0.6, half, length)
+    if style == "turned":
+        return _turned(half, length)
     return _cylinder(half, length)
+
+
+def _rounded_box(extents: np.ndarray, radius: float) -> trimesh.Trimesh:
+    """A box with rounded edges and corners: the hull of a small sphere in each inset corner."""
+    ball = trimesh.creation.icosphere(subdivisions=1, radius=radius).vertices
+    inner = np.maximum(np.asarray(extents, float) / 2 - radius, 1e-6)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * inner
+    return trimesh.convex.convex_hull((corners[:, None, :] + ball[None]).reshape(-1, 3))
+
+
+def _is_box(mesh: trimesh.Trimesh) -> bool:
+    return len(mesh.vertices) == 8 and len(mesh.faces) == 12
 
 
 def _corner_legs(b: _Builder, style, half, x0, z0, top_y, splay=0.0):
@@ -313,7 +348,7 @@ def _seat(b: _Builder, rng, height=(0.40, 0.50), thick=(0.025, 0.06)) -> _Seat:
     return s
 
 
-def _chair_legs(b: _Builder, rng, seat: _Seat, styles=("box", "round", "taper"), splay_p=0.35):
+def _chair_legs(b: _Builder, rng, seat: _Seat, styles=("box", "round", "taper", "turned"), splay_p=0.35):
     style = _pick(rng, styles)
     half = rng.uniform(0.012, 0.024)
     inset = rng.uniform(0.0, 0.035)
@@ -419,7 +454,7 @@ def _chair_spindle_back(b, rng):
         return _legged_chair(b, rng, ("spindles",))
     # Windsor chair: splayed turned legs, spindles on an arc under a bent crest rail.
     seat = _seat(b, rng, thick=(0.035, 0.06))
-    axes, _, _, half = _chair_legs(b, rng, seat, styles=("round", "taper"), splay_p=0.8)
+    axes, _, _, half = _chair_legs(b, rng, seat, styles=("round", "taper", "turned"), splay_p=0.8)
     _maybe_chair_stretchers(b, rng, axes, half, 0.6)
     n = int(rng.integers(4, 10))
     height, tilt = rng.uniform(0.35, 0.55), rng.uniform(0.05, 0.25)
@@ -633,7 +668,7 @@ def _chair_stool(b, rng):
         seat, n = _box(2 * size, thick, 2 * size), 4
     b.add(seat, _translate(0, height - thick / 2, 0), "seat")
 
-    style = _pick(rng, ("round", "taper", "box"))
+    style = _pick(rng, ("round", "taper", "box", "turned"))
     half = rng.uniform(0.012, 0.022)
     splay = rng.uniform(0.0, 0.18)
     top_y = height - thick + _EMBED + half * np.sin(splay) * 1.5
@@ -691,7 +726,7 @@ def _table_top(b: _Builder, rng, round_p=0.3, height=(0.45, 0.78), width=(0.7, 1
     return top
 
 
-def _table_legs(b: _Builder, rng, top: _Top, inset=(0.02, 0.1), splay_p=0.0, styles=("box", "round", "taper")):
+def _table_legs(b: _Builder, rng, top: _Top, inset=(0.02, 0.1), splay_p=0.0, styles=("box", "round", "taper", "turned")):
     style = _pick(rng, styles)
     half = rng.uniform(0.015, 0.035)
     splay = rng.uniform(0.03, 0.1) if _chance(rng, splay_p) else 0.0
@@ -723,7 +758,7 @@ def _table_four_leg(b, rng):
 
 def _table_apron(b, rng):
     top = _table_top(b, rng, round_p=0.0)
-    axes, x0, z0, half = _table_legs(b, rng, top, inset=(0.0, 0.05), styles=("box", "box", "round", "taper"))
+    axes, x0, z0, half = _table_legs(b, rng, top, inset=(0.0, 0.05), styles=("box", "box", "round", "taper", "turned"))
     _aprons(b, rng, top, x0, z0, half)
     if _chance(rng, 0.5):
         y = top.bottom * rng.uniform(0.12, 0.3)
@@ -1193,4 +1228,6 @@ def generate_raw_shape(category: str, rng: np.random.Generator, family: str | No
         family = names[int(rng.integers(len(names)))]
     elif family not in names:
         raise ValueError(f"unknown {category} family {family!r}; expected one of {names}")
-    return _FAMILIES[category][family](_Builder(category, family), rng)
+    # Half the shapes have softened edges (real parts are rarely sharp boxes).
+    soft = rng.uniform(0.2, 0.7) if _chance(rng, 0.5) else 0.0
+    return _FAMILIES[category][family](_Builder(category, family, soft), rng)

@@ -1,0 +1,203 @@
+"""Part granularity as in real furniture: touching parts merged into compound parts.
+
+Real chairs and tables (PartNet, flat-pack kits) often come in a few coarse parts: a side frame
+that is front leg, rear leg and back post in one piece, a U-shaped pair of legs, a seat with its
+apron, a back with its posts, a moulded seat-and-back shell. `merge_parts` makes such cuts from a
+generated `RawShape`, before processing frames the parts:
+
+- a rule names the labels it merges and, optionally, an axis that splits them into two sides
+  (x: left / right, z: front / back). Both sides merge or neither does, so mirror pairs merge alike;
+- every group a rule merges must be connected (its parts touch), and all its members are taken
+  whole, so copies of one template are never split between a compound and a single part;
+- the two sides of a split rule share one template when one is a rigid motion of the other
+  (a side frame and its mirror image usually are), so equivalent parts stay equivalent; otherwise
+  they are two templates, as mirror-image parts of real data are.
+
+Pure numpy / trimesh; no file I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from .synthetic import RawPart, RawShape
+
+COARSE_P = 0.4  # share of shapes whose parts are merged at all (the `--coarse-p` knob)
+RULE_P = 0.75  # chance that each applicable rule is applied to a shape being merged
+MIN_MERGED_PARTS = 2
+# metres: sampled surfaces closer than this touch. Parts overlap by a few mm, but a back post and
+# the leg under it meet inside the seat, up to ~2.5 cm apart, and a side frame joins them.
+_TOUCH = 0.03
+_SAME = 1e-5  # metres: vertices this close coincide (rigid-copy test)
+
+
+@dataclass(frozen=True)
+class Rule:
+    name: str  # label of the compound part
+    labels: frozenset[str]
+    split: int | None = None  # axis (0 = x, 2 = z) splitting the parts into two sides, or None
+
+
+def _rule(name, labels, split=None) -> Rule:
+    return Rule(name, frozenset(labels), split)
+
+
+_BACK = {"back_post", "back", "back_rail", "back_slat", "spindle", "crest_rail", "back_support"}
+RULES: dict[str, tuple[Rule, ...]] = {
+    "chair": (
+        _rule("side_frame", {"leg", "back_post", "arm", "arm_support", "stretcher"}, split=0),
+        _rule("leg_pair", {"leg", "stretcher"}, split=0),
+        _rule("leg_pair", {"leg", "stretcher"}, split=2),
+        _rule("leg_base", {"leg", "stretcher", "footrest"}),
+        _rule("back", _BACK),
+        _rule("shell", {"seat", "back"}),
+        _rule("seat", {"seat", "mechanism"}),
+        _rule("base", {"spoke", "caster", "hub", "column"}),
+        _rule("arm", {"arm", "arm_support"}, split=0),
+        _rule("frame", {"frame", "stretcher"}),
+    ),
+    "table": (
+        _rule("top", {"top", "apron"}),
+        _rule("frame", {"leg", "apron", "stretcher"}),
+        _rule("leg_pair", {"leg", "stretcher"}, split=0),
+        _rule("leg_pair", {"leg", "stretcher"}, split=2),
+        _rule("trestle", {"trestle_leg", "trestle_foot", "cleat", "foot"}, split=0),
+        _rule("base", {"column", "base", "foot", "feet", "hub", "foot_pad"}),
+        _rule("cabinet", {"cabinet", "drawer_box", "drawer_front", "handle"}, split=0),
+        _rule("frame", {"side_panel", "shelf", "modesty_panel"}),
+    ),
+    "lamp": (
+        _rule("base", {"base", "stem", "pole", "column", "foot", "tripod", "collar"}),
+        _rule("head", {"shade", "bulb", "socket", "shade_support", "head", "head_cap", "bell"}),
+        _rule("arm", {"arm", "joint"}),
+        _rule("canopy", {"canopy", "cord"}),
+    ),
+}
+
+
+def _world(part: RawPart) -> trimesh.Trimesh:
+    mesh = part.template.copy()
+    mesh.apply_transform(part.transform)
+    return mesh
+
+
+def _connected(points: list[np.ndarray]) -> bool:
+    """Whether parts given by surface samples form one touching group."""
+    trees = [cKDTree(p) for p in points]
+    reached, frontier = {0}, [0]
+    while frontier:
+        i = frontier.pop()
+        for j in range(len(points)):
+            if j not in reached and trees[j].query(points[i], distance_upper_bound=_TOUCH)[0].min() < _TOUCH:
+                reached.add(j)
+                frontier.append(j)
+    return len(reached) == len(points)
+
+
+def _reflection(normal: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(4, 4) mirror across the plane through `point` with unit `normal`."""
+    m = np.eye(4)
+    m[:3, :3] -= 2 * np.outer(normal, normal)
+    m[:3, 3] = 2 * normal * (normal @ point)
+    return m
+
+
+def rigid_copy(a: trimesh.Trimesh, b: trimesh.Trimesh, axis: int) -> np.ndarray | None:
+    """A proper rigid transform (4, 4) taking mesh a onto mesh b (same vertices), or None.
+
+    Tries the mirror across the plane x_axis = 0 composed with a mirror across each of a's own box
+    planes (two mirrors make a rotation), and the half turn about the vertical axis.
+    """
+    if len(a.vertices) != len(b.vertices):
+        return None
+    to_box, _ = trimesh.bounds.oriented_bounds(a)
+    frame = np.linalg.inv(to_box)  # box frame -> world: columns are the box axes, last is the centre
+    side = np.zeros(3)
+    side[axis] = 1.0
+    candidates = [_reflection(side, np.zeros(3)) @ _reflection(frame[:3, k], frame[:3, 3]) for k in range(3)]
+    candidates.append(trimesh.transformations.rotation_matrix(np.pi, (0, 1, 0)))
+    tree = cKDTree(b.vertices)
+    scale = max(float(np.ptp(b.vertices, axis=0).max()), 1e-9)
+    for m in candidates:
+        moved = trimesh.transform_points(a.vertices, m)
+        if tree.query(moved)[0].max() < _SAME * max(scale, 1.0):
+            return m
+    return None
+
+
+def merge_parts(raw: RawShape, rng: np.random.Generator, coarse_p: float = COARSE_P,
+                rule_p: float = RULE_P) -> RawShape:
+    """With probability coarse_p, merge touching parts of `raw` into compound parts (module docstring).
+
+    Deterministic given rng. Returns `raw` itself when nothing is merged.
+    """
+    if not 0 <= coarse_p <= 1 or not 0 <= rule_p <= 1:
+        raise ValueError(f"coarse_p and rule_p must be in [0, 1], got {coarse_p}, {rule_p}")
+    if rng.random() >= coarse_p:
+        return raw
+    parts = list(raw.parts)
+    taken = [False] * len(parts)
+    samples = {}
+
+    def points(i: int) -> np.ndarray:
+        if i not in samples:
+            samples[i] = trimesh.sample.sample_surface(_world(parts[i]), 300, seed=rng)[0]
+        return samples[i]
+
+    def centre(i: int) -> np.ndarray:
+        return trimesh.transform_points(parts[i].template.bounds.mean(0)[None], parts[i].transform)[0]
+
+    merged: list[tuple[str, list[int]]] = []  # (label, members) in the order they were made
+    sides_of: list[tuple[int, int, int]] = []  # (index in merged of side a, of side b, split axis)
+    rules = list(RULES.get(raw.category, ()))
+    for r in rng.permutation(len(rules)):
+        rule = rules[int(r)]
+        if rng.random() >= rule_p:
+            continue
+        members = [i for i, p in enumerate(parts) if not taken[i] and p.label in rule.labels]
+        if rule.split is not None:  # a part on the mirror plane belongs to neither side
+            members = [i for i in members if abs(centre(i)[rule.split]) > 1e-3]
+        # Whole templates only: a template with copies outside the rule's members stays single.
+        keys = {parts[i].template_key for i in members}
+        inside = set(members)
+        if any(p.template_key in keys and i not in inside for i, p in enumerate(parts)):
+            continue
+        if rule.split is None:
+            groups = [members]
+        else:
+            groups = [[i for i in members if centre(i)[rule.split] < 0], [i for i in members if centre(i)[rule.split] > 0]]
+            if len(groups[0]) != len(groups[1]):
+                continue
+        if any(len(g) < 2 or not _connected([points(i) for i in g]) for g in groups):
+            continue
+        left = sum(not t for t in taken) - sum(len(g) - 1 for g in groups)
+        if left < MIN_MERGED_PARTS:
+            continue
+        for g in groups:
+            for i in g:
+                taken[i] = True
+            merged.append((rule.name, g))
+        if rule.split is not None:
+            sides_of.append((len(merged) - 2, len(merged) - 1, rule.split))
+    if not merged:
+        return raw
+
+    next_key = max(p.template_key for p in parts) + 1
+    compounds: list[RawPart | None] = [None] * len(merged)
+    meshes = [trimesh.util.concatenate([_world(parts[i]) for i in g]) for _, g in merged]
+    for a, b, axis in sides_of:
+        m = rigid_copy(meshes[a], meshes[b], axis)
+        if m is not None:  # side b is side a moved: one template, two placements
+            compounds[a] = RawPart(meshes[a], np.eye(4), merged[a][0], next_key)
+            compounds[b] = RawPart(meshes[a], m, merged[b][0], next_key)
+            next_key += 1
+    for k, (label, _) in enumerate(merged):
+        if compounds[k] is None:
+            compounds[k] = RawPart(meshes[k], np.eye(4), label, next_key)
+            next_key += 1
+    kept = [p for i, p in enumerate(parts) if not taken[i]]
+    return RawShape(raw.category, raw.family, kept + [c for c in compounds if c is not None])
