@@ -1,4 +1,5 @@
-"""`scorepa-viz`: the viewer by default, plus `data`, `train`, `eval`, `record` and `replay` subcommands.
+"""`scorepa-viz`: the viewer by default, plus `data`, `train`, `eval`, `record`, `replay` and
+`import-official` / `export-official` subcommands.
 
     scorepa-viz --category chair                      launch the viewer (same as `scorepa-viz view ...`)
     scorepa-viz data generate|convert-dgl|preview     datasets
@@ -6,6 +7,7 @@
     scorepa-viz train --category chair                train (or `--model bglobal`)
     scorepa-viz eval --category chair                 the paper's Table 1 / Table 2 forms
     scorepa-viz record ... / replay <file>            videos and standalone replays
+    scorepa-viz import-official|export-official       the paper's pretrained state dicts <-> our checkpoints
 
 Errors in what the user passed (files, categories, values) print one line and exit with status 2;
 set SCOREPA_DEBUG=1 for the traceback.

@@ -95,6 +95,9 @@ def load_models(category: str, checkpoint: str | os.PathLike | None, bglobal_che
         model = loaded.model
         steps = loaded.meta.get("training", {}).get("steps")
         label = f"Model: `{path.name}`" + (f" · {steps} training steps" if steps is not None else "")
+        source = loaded.meta.get("provenance", {}).get("source")
+        if source:  # e.g. the paper's own pretrained model, brought in by import-official
+            label += f" · {source} (`{loaded.meta['provenance'].get('file', '?')}`)"
 
     bglobal = None
     bg_path = Path(bglobal_checkpoint) if bglobal_checkpoint is not None else default_checkpoint(category, "bglobal")
