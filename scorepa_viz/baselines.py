@@ -13,7 +13,7 @@ from scipy.optimize import linear_sum_assignment
 from torch import nn
 
 from .geometry import quaternion_to_matrix
-from .model import INSTANCE_LABELS, NetConfig, PointNetEncoder, instance_labels
+from .model import INSTANCE_LABELS, NetConfig, PointNetEncoder, encoder_subset, instance_labels
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class BGlobal(nn.Module):
     def predict(self, part_pcs: torch.Tensor, instance: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         B, P, N, _ = part_pcs.shape
         feat = part_pcs.new_zeros(B, P, self.config.feat_len)
-        feat[valid] = self.part_encoder(part_pcs[valid][:, : self.config.encoder_points])
+        feat[valid] = self.part_encoder(encoder_subset(part_pcs[valid], self.config.encoder_points))
         glob = feat.masked_fill(~valid[..., None], float("-inf")).amax(dim=1)  # (B, F)
         instance = instance_labels(instance, valid, self.config.instance_label)
         x = torch.cat([feat, glob[:, None, :].expand(B, P, -1), instance], dim=-1)

@@ -101,6 +101,19 @@ class ModelConfig(NetConfig):
             raise ValueError(f"unknown instance_label {self.instance_label!r}; expected one of {INSTANCE_LABELS}")
 
 
+def encoder_subset(part_pcs: torch.Tensor, n: int) -> torch.Tensor:
+    """Clouds (..., N, 3) cut to a fixed random subset of n points (..., min(N, n), 3).
+
+    Not the first n points: a cloud's stored order need not be random (real data may list its
+    points face by face), and training draws random subsets too.
+    """
+    N = part_pcs.shape[-2]
+    if n >= N:
+        return part_pcs
+    keep = torch.randperm(N, generator=torch.Generator().manual_seed(0))[:n].to(part_pcs.device)
+    return part_pcs[..., keep, :]
+
+
 class PointNetEncoder(nn.Module):
     """Vanilla PointNet: shared per-point MLP with BatchNorm, max-pool, linear to feat_len."""
 
@@ -244,11 +257,12 @@ class ScoreNet(nn.Module):
         """part_pcs: (B, P, N, 3), valid: (B, P) -> (B, P, F); padded parts get zeros.
 
         Only real parts go through the encoder, so padding never changes BatchNorm statistics.
+        Clouds of more than `encoder_points` points are cut to a fixed random subset of that size.
         """
         B, P, N, _ = part_pcs.shape
-        n = min(N, self.config.encoder_points)
+        part_pcs = encoder_subset(part_pcs, self.config.encoder_points)
         feats = part_pcs.new_zeros(B, P, self.config.feat_len)
-        feats[valid] = self.part_encoder(part_pcs[valid][:, :n])
+        feats[valid] = self.part_encoder(part_pcs[valid])
         return feats
 
     def condition(self, part_pcs: torch.Tensor, instance: torch.Tensor, valid: torch.Tensor) -> Condition:

@@ -188,3 +188,18 @@ def test_configs_without_graph_fields_load_as_the_first_shipped_checkpoints():
     assert old.graph == "self-loops" and old.instance_label == "rank"
     assert ModelConfig.from_dict(ModelConfig().to_dict()) == ModelConfig()
     assert ModelConfig().graph == "official" and ModelConfig().instance_label == "official"
+
+
+def test_the_encoder_sees_the_same_features_whatever_order_a_cloud_is_stored_in():
+    """More points than the encoder takes: a fixed random subset, so a cloud stored sorted (as real
+    data may be) is not cut to one corner of the part."""
+    from scorepa_viz.model import encoder_subset
+
+    pts = torch.randn(1000, 3)
+    sorted_pts = pts[torch.argsort(pts[:, 0])]  # stored face by face, say: sorted along x
+    sub = encoder_subset(sorted_pts, 128)
+    assert sub.shape == (128, 3)
+    # The first 128 sorted points are all on the low-x side; a random subset spans the part.
+    assert sorted_pts[:128, 0].max() < 0 < sub[:, 0].max()
+    assert torch.equal(encoder_subset(sorted_pts, 128), sub)  # fixed: the same subset every call
+    assert encoder_subset(pts, 2000) is pts
