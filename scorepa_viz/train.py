@@ -51,6 +51,23 @@ class OptimConfig:
     noise_levels: int = 8  # (t, noise) draws per shape per encoder pass
     graph_chunk: int = 8  # shapes per graph pass, grouped by part count to cut padding
 
+    def __post_init__(self):
+        _at_least(self, 1, "batch_size", "noise_levels", "graph_chunk")
+        _at_least(self, 0, "warmup_steps", "weight_decay", "min_lr")
+        if not self.lr > 0 or not self.grad_clip > 0:
+            raise ValueError(f"--optim.lr and --optim.grad-clip must be > 0, got {self.lr}, {self.grad_clip}")
+        if not 0 <= self.ema_decay < 1:
+            raise ValueError(f"--optim.ema-decay must be in [0, 1), got {self.ema_decay}")
+
+
+def _at_least(cfg, low, *names) -> None:
+    """One-line errors for numeric settings below `low`, named as their CLI flags."""
+    for name in names:
+        value = getattr(cfg, name)
+        if value is not None and value < low:
+            prefix = "optim." if isinstance(cfg, OptimConfig) else ""
+            raise ValueError(f"--{prefix}{name.replace('_', '-')} must be >= {low}, got {value}")
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -67,6 +84,7 @@ class TrainConfig:
     val_samples: int = 2
     save_every: int = 250
     resume: bool = False
+    overwrite: bool = False  # start over in an --out that already holds a run (its files are replaced)
     threads: int | None = None
     score_net: ModelConfig = CPU_MODEL
     bglobal_net: BGlobalConfig = CPU_BGLOBAL
@@ -77,6 +95,23 @@ class TrainConfig:
     # uniform t almost never trains the small-sigma regime that places parts exactly (loss.sample_times).
     # 0 is the paper's t ~ U(eps, 1).
     log_std_frac: float = 0.7
+
+    def __post_init__(self):
+        _at_least(self, 1, "steps", "val_every", "val_shapes", "val_samples", "save_every", "threads", "stop_at")
+        if self.time_budget_min is not None and not self.time_budget_min > 0:
+            raise ValueError(f"--time-budget-min must be > 0, got {self.time_budget_min}")
+        if not 0 <= self.log_std_frac <= 1:
+            raise ValueError(f"--log-std-frac must be in [0, 1], got {self.log_std_frac}")
+        if self.resume and self.overwrite:
+            raise ValueError("--resume and --overwrite contradict each other; pass one")
+
+    def check_out_dir(self) -> None:
+        """Refuse to start over in a run directory that holds a run, unless --overwrite says so."""
+        out = self.out_dir()
+        held = [p.name for p in (out / "last.pt", out / "log.jsonl") if p.exists()]
+        if held and not (self.resume or self.overwrite):
+            raise ValueError(f"{out} already holds a training run ({', '.join(held)}); pass --resume to continue "
+                             "it, or --overwrite to start over and replace it")
 
     def out_dir(self) -> Path:
         if self.out:
@@ -177,7 +212,11 @@ def train(cfg: TrainConfig) -> Path:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     out = cfg.out_dir()
+    cfg.check_out_dir()
     out.mkdir(parents=True, exist_ok=True)
+    if cfg.overwrite and rank == 0:
+        for name in ("last.pt", "log.jsonl"):
+            (out / name).unlink(missing_ok=True)
     records = load_records(cfg.data_path(), cfg.category)
     val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED))
 
@@ -190,12 +229,17 @@ def train(cfg: TrainConfig) -> Path:
     last = out / "last.pt"
     if cfg.resume and last.exists():
         # weights_only=True: the resume state is tensors and numbers only, loaded without unpickling code.
-        state = torch.load(last, map_location=device, weights_only=True)
-        net.load_state_dict(state["net"])
-        ema.load_state_dict(state["ema"])
-        opt.load_state_dict(state["opt"])
-        step, elapsed = int(state["step"]), float(state["elapsed"])
+        try:
+            state = torch.load(last, map_location=device, weights_only=True)
+            net.load_state_dict(state["net"])
+            ema.load_state_dict(state["ema"])
+            opt.load_state_dict(state["opt"])
+            step, elapsed = int(state["step"]), float(state["elapsed"])
+        except (RuntimeError, KeyError, TypeError, ValueError, EOFError, OSError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise ValueError(f"{last}: can't resume from it (corrupt, or a run of another model: {first[:200]})") from None
         if rank == 0:
+            _cut_log(out / "log.jsonl", step)
             print(f"resumed {last} at step {step}")
     loss_module = _LossModule(net, cfg)
     if world > 1:
@@ -272,6 +316,16 @@ def train(cfg: TrainConfig) -> Path:
     if world > 1:
         torch.distributed.destroy_process_group()
     return export
+
+
+def _cut_log(path: Path, step: int) -> None:
+    """Drop the log lines of steps after `step` (a run killed after its last save logged them)."""
+    if not path.exists():
+        return
+    keep = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line).get("step", 0) <= step]
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text("".join(line + "\n" for line in keep))
+    os.replace(tmp, path)
 
 
 def _jsonable(x):

@@ -6,30 +6,32 @@
 # first, resumes from runs/<cat>/last.pt) until the run's total wall time reaches BUDGET_MIN, with
 # that share of training times drawn log-uniform in sigma_t (0 = the paper's uniform t). The
 # cosine learning rate follows the fraction of the current budget, so each later stage is a warm
-# restart. The shipped history:
-#   chair: one 60-min run with log-std sampling (0.7);
-#   table, lamp: 22 min with uniform t, resumed to 37 min (uniform), resumed to 60 min with 0.7.
+# restart. The shipped history (generator with part merging, official graph and instance labels,
+# one job at a time with THREADS=2, the default here):
+#   chair: one 44-min run on 4000 shapes; table: one 40-min run on 4000 shapes; lamp: one 35-min
+#   run on 3000 shapes; all with log-std sampling (0.7).
 # For a new category or data, a single stage "60:0.7" is the recipe we recommend.
-# All runs used THREADS=1 (two jobs shared the 2 cores). Rerun with RESUME=1 after a kill to
-# continue the stage that was interrupted.
+# Rerun with RESUME=1 after a kill to continue the stage that was interrupted; without it a run
+# starts over (--overwrite) in runs/<category>.
 set -euo pipefail
 if [ $# -gt 0 ]; then
-  echo "usage: [CATEGORIES=...] [CHAIR_STAGES=...] [STAGES=...] [THREADS=1] [RESUME=1] [BGLOBAL=0] $0 (settings are environment variables, not arguments)" >&2
+  echo "usage: [CATEGORIES=...] [CHAIR_STAGES=...] [TABLE_STAGES=...] [STAGES=...] [THREADS=2] [RESUME=1] [BGLOBAL=0] $0 (settings are environment variables, not arguments)" >&2
   exit 2
 fi
 cd "$(dirname "$0")/.."
-RESUME_FLAG=$([ "${RESUME:-0}" = 1 ] && echo --resume || echo --no-resume)
+RESUME_FLAG=$([ "${RESUME:-0}" = 1 ] && echo --resume || echo --overwrite)
 STEPS=${STEPS:-8000}  # an upper bound: the wall-time budget ends each run first on this CPU
-THREAD_FLAG=${THREADS:+--threads $THREADS}
+THREAD_FLAG="--threads ${THREADS:-2}"
 stages_for() {
   case "$1" in
-    chair) echo "${CHAIR_STAGES:-60:0.7}" ;;
-    *) echo "${STAGES:-22:0 37:0 60:0.7}" ;;
+    chair) echo "${CHAIR_STAGES:-44:0.7}" ;;
+    table) echo "${TABLE_STAGES:-40:0.7}" ;;
+    *) echo "${STAGES:-35:0.7}" ;;
   esac
 }
 for cat in ${CATEGORIES:-chair table lamp}; do
   data=data/generated/${cat}_train.h5
-  [ -f "$data" ] || scorepa-viz data generate --category "$cat" --split train --num "${NUM:-6000}" --seed 0 --workers 2 --out "$data"
+  [ -f "$data" ] || scorepa-viz data generate --category "$cat" --split train --num "${NUM:-$([ "$cat" = lamp ] && echo 3000 || echo 4000)}" --seed 0 --workers 2 --out "$data"
   first=1
   for stage in $(stages_for "$cat"); do
     budget=${stage%%:*}

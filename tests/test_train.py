@@ -126,3 +126,46 @@ def test_checkpoint_without_its_config_is_rejected(tmp_path):
     (tmp_path / "c.json").unlink()
     with pytest.raises(CheckpointError, match="c.json is missing"):
         load_checkpoint(tmp_path / "c.safetensors")
+
+
+def test_a_second_run_without_resume_or_overwrite_is_refused_and_the_first_is_kept(train_file, tmp_path):
+    out = tmp_path / "run"
+    assert cli("train", "--data", train_file, "--out", out, "--steps", "2", *TINY).returncode == 0
+    before = (out / "last.pt").read_bytes()
+    r = cli("train", "--data", train_file, "--out", out, "--steps", "3", *TINY)
+    assert r.returncode == 2 and "--resume" in r.stderr and "--overwrite" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert (out / "last.pt").read_bytes() == before
+    r = cli("train", "--data", train_file, "--out", out, "--steps", "3", "--overwrite", *TINY)
+    assert r.returncode == 0, r.stderr[-2000:]
+    steps = [json.loads(l)["step"] for l in (out / "log.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3]
+
+
+def test_resume_cuts_the_log_back_to_the_resumed_step(train_file, tmp_path):
+    out = tmp_path / "run"
+    r = cli("train", "--data", train_file, "--out", out, "--steps", "6", "--stop-at", "3", *TINY)
+    assert r.returncode == 0
+    with open(out / "log.jsonl", "a") as f:  # a run killed after its last save had logged steps 4, 5
+        f.write(json.dumps({"step": 4, "loss": 1.0}) + "\n" + json.dumps({"step": 5, "loss": 1.0}) + "\n")
+    r = cli("train", "--data", train_file, "--out", out, "--steps", "6", "--resume", *TINY)
+    assert r.returncode == 0, r.stderr[-2000:]
+    steps = [json.loads(l)["step"] for l in (out / "log.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3, 4, 5, 6]
+
+
+@pytest.mark.parametrize("flag,value", [("--steps", "0"), ("--save-every", "0"), ("--val-every", "0"),
+                                        ("--optim.graph-chunk", "0"), ("--log-std-frac", "1.5")])
+def test_bad_training_numbers_are_one_line_errors(train_file, tmp_path, flag, value):
+    r = cli("train", "--data", train_file, "--out", tmp_path / "run", *TINY, flag, value)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and flag in r.stderr, r.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_resuming_from_a_corrupt_state_is_a_one_line_error(train_file, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "last.pt").write_bytes(b"not a torch file")
+    r = cli("train", "--data", train_file, "--out", out, "--steps", "2", "--resume", *TINY)
+    assert r.returncode == 2 and "can't resume" in r.stderr and "Traceback" not in r.stderr, r.stderr[-1500:]
