@@ -541,6 +541,10 @@ class MetricTotals:
             self.qds.append(float(qds))
             self.wqds.append(float(wqds))
 
+    def counted_contacts(self) -> int:
+        """The best-of-K correct contact pairs counted so far (a subclass may count them otherwise)."""
+        return self.best_contacts
+
     def summary(self) -> dict[str, float]:
         """{"scd", "pa", "ca", "qds", "wqds", "n_shapes"}; nan where nothing was counted."""
 
@@ -550,7 +554,7 @@ class MetricTotals:
         return {
             "scd": ratio(self.scd_sum, self.n_shapes),
             "pa": 100.0 * ratio(self.best_parts, self.n_parts),
-            "ca": 100.0 * ratio(self.best_contacts, self.n_contacts),
+            "ca": 100.0 * ratio(self.counted_contacts(), self.n_contacts),
             "qds": ratio(sum(self.qds), len(self.qds)),
             "wqds": ratio(sum(self.wqds), len(self.wqds)),
             "n_shapes": self.n_shapes,

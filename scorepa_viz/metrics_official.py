@@ -23,6 +23,8 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
+from .metrics import MetricTotals, qds_wqds
+
 __all__ = [
     "MAX_PARTS",
     "MATCH_POINTS",
@@ -281,32 +283,23 @@ def official_batch_metrics(
             for i in range(K):
                 for j in range(i + 1, K):  # the padded SCD is symmetric; the diagonal is 0
                     d[i, j] = d[j, i] = pred_clouds[b].scd(i, pred_clouds[b], j)
-            good = (ca > tau).double()  # ca_check_one_fun: strictly above tau, both samples
-            qds[b] = (d * good[:, None] * good[None, :]).sum() / K**2
-            wqds[b] = (d * ca[:, None] * ca[None, :]).sum() / K**2
+            # shape_diversity_score: all K^2 ordered pairs; QDS counts a pair when both CAs > tau.
+            qds[b], wqds[b] = qds_wqds(d, ca, tau)
     return OfficialBatchMetrics(scd, parts, contacts, valid.sum(-1), n_contacts, qds, wqds)
 
 
 @dataclass
-class OfficialTotals:
+class OfficialTotals(MetricTotals):
     """Dataset totals as test.py forms them, shapes taken in the order added.
 
     SCD: mean over shapes of the min over K. PA: sum over shapes of the max over K of correct parts,
     over all parts. CA: quirk: the best of K is the repeat with the most correct contacts in the
     whole batch (`res_count.max(count)`), batches being `batch_size` consecutive shapes (the last
     one may be short: drop_last=False), over all contacts. QDS, WQDS: mean over shapes.
-    `summary()` has the units of `metrics.MetricTotals.summary()` (pa, ca in percent).
+    The fields and `summary()` are those of `metrics.MetricTotals` (pa, ca in percent).
     """
 
     batch_size: int = BATCH_SIZE
-    n_shapes: int = 0
-    scd_sum: float = 0.0
-    best_parts: int = 0
-    n_parts: int = 0
-    best_contacts: int = 0
-    n_contacts: int = 0
-    qds: list[float] = field(default_factory=list)
-    wqds: list[float] = field(default_factory=list)
     _open_batch: list[torch.Tensor] = field(default_factory=list)  # (K,) correct contacts per shape
 
     def __post_init__(self) -> None:
@@ -332,17 +325,5 @@ class OfficialTotals:
     def _open_best(self) -> int:
         return int(torch.stack(self._open_batch).sum(0).max()) if self._open_batch else 0
 
-    def summary(self) -> dict[str, float]:
-        """{"scd", "pa", "ca", "qds", "wqds", "n_shapes"}; nan where nothing was counted."""
-
-        def ratio(num: float, den: float) -> float:
-            return num / den if den else math.nan
-
-        return {
-            "scd": ratio(self.scd_sum, self.n_shapes),
-            "pa": 100.0 * ratio(self.best_parts, self.n_parts),
-            "ca": 100.0 * ratio(self.best_contacts + self._open_best(), self.n_contacts),
-            "qds": ratio(sum(self.qds), len(self.qds)),
-            "wqds": ratio(sum(self.wqds), len(self.wqds)),
-            "n_shapes": self.n_shapes,
-        }
+    def counted_contacts(self) -> int:
+        return self.best_contacts + self._open_best()  # the batch still open counts too
