@@ -701,7 +701,7 @@ def _chair_stool(b, rng):
 
 @dataclass
 class _Top:
-    width: float  # x extent (diameter for round tops)
+    width: float  # x extent (the long diameter of round and oval tops)
     depth: float
     thick: float
     height: float  # y of the upper face
@@ -716,8 +716,10 @@ def _table_top(b: _Builder, rng, round_p=0.3, height=(0.45, 0.78), width=(0.7, 1
     thick, h = rng.uniform(0.02, 0.06), rng.uniform(*height)
     if _chance(rng, round_p):
         d = rng.uniform(0.6, 1.2)
-        top = _Top(d, d, thick, h, True)
+        stretch = rng.uniform(1.2, 1.6) if _chance(rng, 0.4) else 1.0  # oval tops
+        top = _Top(d * stretch, d, thick, h, True)
         mesh = _cylinder(d / 2, thick, 32)
+        mesh.apply_scale((stretch, 1.0, 1.0))
     else:
         w = rng.uniform(*width)
         top = _Top(w, w * rng.uniform(0.45, 0.85), thick, h, False)
@@ -730,9 +732,9 @@ def _table_legs(b: _Builder, rng, top: _Top, inset=(0.02, 0.1), splay_p=0.0, sty
     style = _pick(rng, styles)
     half = rng.uniform(0.015, 0.035)
     splay = rng.uniform(0.03, 0.1) if _chance(rng, splay_p) else 0.0
-    if top.round:
-        radial = top.width / 2 * rng.uniform(0.5, 0.72)
-        x0 = z0 = radial / np.sqrt(2)
+    if top.round:  # round or oval: legs on a smaller ellipse under the top
+        f = rng.uniform(0.5, 0.72) / np.sqrt(2)
+        x0, z0 = top.width / 2 * f, top.depth / 2 * f
     else:
         x0 = top.width / 2 - rng.uniform(*inset) - half
         z0 = top.depth / 2 - rng.uniform(*inset) - half
@@ -931,10 +933,6 @@ def _table_desk(b, rng):
 # --------------------------------------------------------------------------- lamps
 
 
-def _frustum_wall_radius(r_bottom, r_top, height, y):
-    return r_bottom + (r_top - r_bottom) * y / height
-
-
 def _socket_and_bulb(b: _Builder, rng, y: float) -> None:
     """Upright socket standing at height y with a bulb on top."""
     sr, sh = rng.uniform(0.014, 0.022), rng.uniform(0.03, 0.05)
@@ -949,15 +947,19 @@ def _shade_on_spider(b: _Builder, rng, socket_y, floor_y, size=(0.1, 0.18)):
     The shade's lower rim stays above ``floor_y`` so it never swallows the lamp base.
     """
     rb = rng.uniform(*size)
-    rt = rb * rng.uniform(0.5, 1.0)
-    h = rb * rng.uniform(0.8, 1.3)
+    style = _pick(rng, ("empire", "empire", "drum", "bell", "coolie"))
+    rt = rb * {"drum": rng.uniform(0.9, 1.0), "coolie": rng.uniform(0.15, 0.3)}.get(style, rng.uniform(0.5, 1.0))
+    h = rb * (rng.uniform(0.45, 0.7) if style == "coolie" else rng.uniform(0.8, 1.3))
     wall = rng.uniform(0.003, 0.006)
     y0 = max(socket_y - h * rng.uniform(0.05, 0.3), floor_y)
-    b.add(_shell([(rb, 0), (rt, h)], wall, 24), _translate(0, y0, 0), "shade")
+    u = np.linspace(0.0, 1.0, 9)
+    # A bell flares at its rim; the other styles are straight-walled frustums.
+    radii = rt + (rb - rt) * (1 - u) ** 2 if style == "bell" else rb + (rt - rb) * u
+    b.add(_shell(np.stack([radii, h * u], 1), wall, 24), _translate(0, y0, 0), "shade")
     n = int(rng.integers(3, 5))
     arm_y = socket_y + 0.01
     wall_y = min(arm_y + rng.uniform(0.02, 0.08), y0 + h - 0.01)
-    reach = _frustum_wall_radius(rb, rt, h, wall_y - y0) - wall / 2
+    reach = float(np.interp(wall_y - y0, h * u, radii)) - wall / 2
     a, c = np.array([0, arm_y, 0]), np.array([reach, wall_y, 0])
     arm = _cylinder(rng.uniform(0.002, 0.003), _dist(a, c), 8)
     b.add_copies(arm, [s @ _between(a, c) for s in _around(n, rng.uniform(0, np.pi))], "shade_support")
