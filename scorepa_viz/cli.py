@@ -171,7 +171,7 @@ def _run_eval(argv: list[str]) -> None:
 
 def view_cmd(category: Category = "chair", checkpoint: Optional[Path] = None, data: Optional[Path] = None,
              host: str = "127.0.0.1", port: int = 8080, bglobal_checkpoint: Optional[Path] = None,
-             samples: int = 4, max_fps: float = 30.0) -> None:
+             samples: int = 4, max_fps: float = 30.0, allow_remote: bool = False) -> None:
     """Serve the interactive Score-PA viewer and print the URL to open.
 
     Args:
@@ -183,13 +183,14 @@ def view_cmd(category: Category = "chair", checkpoint: Optional[Path] = None, da
         bglobal_checkpoint: B-Global checkpoint shown beside the samples (default: the shipped one, if any).
         samples: initial number K of side-by-side samples (1-10).
         max_fps: most frames a second streamed to each browser tab.
+        allow_remote: permit a --host other than loopback (the GUI has no access control).
     """
     from .app.server import run_viewer
 
     if not 1 <= samples <= 10:
         raise UserError(f"--samples must be between 1 and 10, got {samples}")
     run_viewer(category=category, checkpoint=checkpoint, data=data, host=host, port=port,
-               bglobal_checkpoint=bglobal_checkpoint, samples=samples, max_fps=max_fps)
+               bglobal_checkpoint=bglobal_checkpoint, samples=samples, max_fps=max_fps, allow_remote=allow_remote)
 
 
 def _run_view(argv: list[str]) -> None:

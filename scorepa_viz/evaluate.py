@@ -167,10 +167,14 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
         official_batch_size: shapes per batch of the official protocol, whose CA takes the best of K per batch.
         predictions_out: write every sample's predicted poses to this HDF5 file (written atomically).
     """
-    if threads:
-        torch.set_num_threads(threads)
     if samples < 1:
         raise ValueError(f"--samples must be >= 1, got {samples}")
+    if shapes is not None and shapes < 1:
+        raise ValueError(f"--shapes must be >= 1, got {shapes}")
+    if threads is not None and threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {threads}")
+    if threads:
+        torch.set_num_threads(threads)
     if official_batch_size < 1:
         raise ValueError(f"--official-batch-size must be >= 1, got {official_batch_size}")
     protocols = PROTOCOLS if protocol == "both" else (protocol,)

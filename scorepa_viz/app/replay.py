@@ -33,6 +33,7 @@ import tyro
 import viser
 
 from . import scene as sc
+from .address import check_serve_address
 from .recording import Cancelled
 from .video import caption, frame_indices
 
@@ -199,15 +200,23 @@ def _with_client(recording: Path) -> Path:
     return root
 
 
-def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127.0.0.1") -> None:
+def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127.0.0.1",
+               allow_remote: bool = False) -> None:
     """Serve an exported replay folder (or a .viser file) locally and print the URL that plays it.
 
     Args:
         path: a folder written by `scorepa-viz record --replay-out` or the viewer's Export replay, or a .viser file.
         port: the port to serve on (0: a free one).
         host: the address to serve on (127.0.0.1: this machine only).
+        allow_remote: permit a host other than loopback (anyone who can reach it can watch).
     """
-    httpd, url = serve_replay(path, host, port)
+    warning = check_serve_address(host, port, allow_remote)
+    if warning:
+        print(warning, flush=True)
+    try:
+        httpd, url = serve_replay(path, host, port)
+    except OSError as e:  # the port is taken, say
+        raise ValueError(f"can't serve on {host}:{port} ({e.strerror or e})") from None
     print(f"serving {path} — open {url}  (Ctrl-C to stop)", flush=True)
     from .server import wait_for_interrupt
 

@@ -13,6 +13,7 @@ import viser
 
 from ..data.process import ShapeRecord
 from ..model import ModelConfig, ScoreNet
+from .address import check_serve_address
 from .session import Resources, Session
 
 # The CPU-sized network used when no checkpoint exists yet (clearly labelled UNTRAINED in the GUI).
@@ -132,15 +133,22 @@ def run_viewer(
     max_fps: float = 30.0,
     block: bool = True,
     shapes: Sequence[ShapeRecord] | None = None,
+    allow_remote: bool = False,
 ) -> Viewer:
     """Serve the interactive viewer for a category's test split; prints the URL to open.
 
     checkpoint: the score network (default: the shipped one for `category`, or an UNTRAINED network
     when none exists). data: an HDF5 dataset file (default: the fixed test split). samples: initial K.
     max_fps: most frames a second streamed to each browser. block: serve until Ctrl-C (else return the
-    running Viewer). shapes: records to show instead of a file (scripts and tests).
-    Raises DatasetError / CheckpointError (ValueError subclasses) with a clear message on bad inputs.
+    running Viewer). shapes: records to show instead of a file (scripts and tests). allow_remote:
+    permit a host other than loopback (see `address.check_serve_address`).
+    Raises ValueError for a bad host, port or max_fps before anything is loaded; DatasetError / CheckpointError (ValueError subclasses) with a clear message on bad inputs.
     """
+    warning = check_serve_address(host, port, allow_remote)
+    if not max_fps > 0:
+        raise ValueError(f"--max-fps must be > 0, got {max_fps}")
+    if warning:
+        print(warning, flush=True)
     if shapes is None:
         from ..data.h5format import ShapeFile
         from ..paths import test_split
