@@ -141,6 +141,7 @@ def data_import_mesh(files: tyro.conf.Positional[list[Path]], category: Category
 def train_cmd(cfg: "TrainConfig") -> None:  # noqa: F821 (resolved at call time)
     from .train import train
 
+    cfg.validate()  # here, not in __post_init__: tyro would wrap the message in a box
     cfg.check_out_dir()  # before any work: a forgotten --resume must not replace hours of training
     if not cfg.data_path().exists():
         raise UserError(f"{cfg.data_path()}: no training data; make it with "

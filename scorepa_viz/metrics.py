@@ -236,7 +236,8 @@ def match_equivalent_parts(
     """Match predicted to ground-truth parts inside each group of equivalent parts -> (K, P) long.
 
     part_pcs (P, N, 3) canonical points; pred_pose7 (K, P, 7); gt_pose7 (P, 7); geo_part_ids (P,)
-    int, parts sharing an id have identical point clouds; valid (P,) bool (None: all real). Returns
+    int, parts sharing an id are equivalent (identical clouds, or mirror images of one another as
+    DGL's box-size criterion groups them); valid (P,) bool (None: all real). Returns
     `perm` such that slot b takes the predicted pose of part perm[k, b] (see `gather_poses`): the
     Hungarian assignment minimising sum of chamfer(part a placed by pred pose a, part b placed by gt
     pose b). Singletons and padded parts keep their own pose. The cost uses a fixed, random-free

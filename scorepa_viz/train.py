@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import pickle
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -51,7 +52,8 @@ class OptimConfig:
     noise_levels: int = 8  # (t, noise) draws per shape per encoder pass
     graph_chunk: int = 8  # shapes per graph pass, grouped by part count to cut padding
 
-    def __post_init__(self):
+    def validate(self) -> None:
+        """Raise ValueError (one line, named as the CLI flag) for a setting out of range."""
         _at_least(self, 1, "batch_size", "noise_levels", "graph_chunk")
         _at_least(self, 0, "warmup_steps", "weight_decay", "min_lr")
         if not self.lr > 0 or not self.grad_clip > 0:
@@ -96,7 +98,9 @@ class TrainConfig:
     # 0 is the paper's t ~ U(eps, 1).
     log_std_frac: float = 0.7
 
-    def __post_init__(self):
+    def validate(self) -> None:
+        """Raise ValueError (one line, named as the CLI flag) for a setting out of range."""
+        self.optim.validate()
         _at_least(self, 1, "steps", "val_every", "val_shapes", "val_samples", "save_every", "threads", "stop_at")
         if self.time_budget_min is not None and not self.time_budget_min > 0:
             raise ValueError(f"--time-budget-min must be > 0, got {self.time_budget_min}")
@@ -212,6 +216,7 @@ def train(cfg: TrainConfig) -> Path:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     out = cfg.out_dir()
+    cfg.validate()
     cfg.check_out_dir()
     out.mkdir(parents=True, exist_ok=True)
     if cfg.overwrite and rank == 0:
@@ -235,7 +240,7 @@ def train(cfg: TrainConfig) -> Path:
             ema.load_state_dict(state["ema"])
             opt.load_state_dict(state["opt"])
             step, elapsed = int(state["step"]), float(state["elapsed"])
-        except (RuntimeError, KeyError, TypeError, ValueError, EOFError, OSError) as e:
+        except (RuntimeError, KeyError, TypeError, ValueError, EOFError, OSError, pickle.UnpicklingError) as e:
             first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             raise ValueError(f"{last}: can't resume from it (corrupt, or a run of another model: {first[:200]})") from None
         if rank == 0:

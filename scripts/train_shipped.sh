@@ -8,7 +8,7 @@
 # cosine learning rate follows the fraction of the current budget, so each later stage is a warm
 # restart. The shipped history (generator with part merging, official graph and instance labels,
 # one job at a time with THREADS=2, the default here):
-#   chair: one 44-min run on 4000 shapes; table: one 40-min run on 4000 shapes; lamp: one 35-min
+#   chair: one 44-min run on 4000 shapes; table: one 40-min run on 4000 shapes; lamp: one 15-min
 #   run on 3000 shapes; all with log-std sampling (0.7).
 # For a new category or data, a single stage "60:0.7" is the recipe we recommend.
 # Rerun with RESUME=1 after a kill to continue the stage that was interrupted; without it a run
@@ -26,7 +26,7 @@ stages_for() {
   case "$1" in
     chair) echo "${CHAIR_STAGES:-44:0.7}" ;;
     table) echo "${TABLE_STAGES:-40:0.7}" ;;
-    *) echo "${STAGES:-35:0.7}" ;;
+    *) echo "${STAGES:-15:0.7}" ;;
   esac
 }
 for cat in ${CATEGORIES:-chair table lamp}; do

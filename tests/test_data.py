@@ -60,17 +60,25 @@ def test_shapes_stand_upright_with_y_up(records):
             assert extent[1] > 0.3  # furniture has height
 
 
-def test_equivalent_parts_are_identical_up_to_their_pose(records):
-    n_groups = 0
+def test_equivalent_parts_are_identical_up_to_their_pose_or_mirror_images(records):
+    """Copies of one template are identical; other parts share a geo id by DGL's criterion, the same
+    label and box sizes within 10 % (merged mirror sides that no rotation maps onto each other, say)."""
+    n_groups = n_identical = 0
     for recs in records.values():
         for rec in recs:
             for g in np.unique(rec.geo_part_ids):
                 idx = np.nonzero(rec.geo_part_ids == g)[0]
                 for i in idx[1:]:
                     n_groups += 1
-                    assert np.array_equal(rec.part_pcs[i], rec.part_pcs[idx[0]])
-                    assert np.array_equal(rec.meshes[i][0], rec.meshes[idx[0]][0])
-    assert n_groups > 10  # the generator really repeats parts
+                    assert rec.labels[i] == rec.labels[idx[0]]
+                    if np.array_equal(rec.part_pcs[i], rec.part_pcs[idx[0]]):
+                        n_identical += 1
+                        assert np.array_equal(rec.meshes[i][0], rec.meshes[idx[0]][0])
+                        continue
+                    # Otherwise DGL's criterion: the same label and box sizes within 10 %.
+                    e_i, e_0 = (np.sort(np.ptp(rec.part_pcs[j], axis=0)) for j in (i, idx[0]))
+                    assert np.all(np.abs(e_i - e_0) <= 0.1 * e_0 + 0.01)
+    assert n_groups > 10 and n_identical > 10  # the generator really repeats parts
 
 
 def test_contact_flags_agree_with_a_brute_force_check(records):

@@ -64,7 +64,8 @@ def test_part_counts_labels_and_sizes(category, family):
         for part in shape.parts:
             assert part.label and isinstance(part.label, str)
             assert part.transform.shape == (4, 4) and part.transform.dtype == np.float64
-            assert len(part.template.faces) < 600
+            # Light meshes for the viewer; lathe-turned legs, rounded boxes and curved shades need up to ~900.
+            assert len(part.template.faces) < 1000
 
 
 @pytest.mark.parametrize("category,family", FAMILIES)

@@ -1,0 +1,54 @@
+"""Plot the training loss of runs/<category>/log.jsonl (mean over windows of steps) into a PNG.
+
+    python scripts/plot_loss.py --out docs/training_loss.png [--window 100] [runs/chair runs/table ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def window_means(log: Path, window: int) -> tuple[list[int], list[float]]:
+    """(last step of each window, mean loss over it) from one log.jsonl."""
+    losses = [json.loads(line)["loss"] for line in log.read_text().splitlines() if line.strip()]
+    steps, means = [], []
+    for start in range(0, len(losses) - window + 1, window):
+        steps.append(start + window)
+        means.append(sum(losses[start:start + window]) / window)
+    return steps, means
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("runs", nargs="*", default=["runs/chair", "runs/table", "runs/lamp"])
+    ap.add_argument("--out", default="docs/training_loss.png")
+    ap.add_argument("--window", type=int, default=100)
+    args = ap.parse_args()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for run in map(Path, args.runs):
+        log = run / "log.jsonl"
+        if not log.exists():
+            print(f"skip {run}: no log.jsonl")
+            continue
+        steps, means = window_means(log, args.window)
+        ax.plot(steps, means, label=run.name)
+        print(f"{run.name}: " + ", ".join(f"{m:.1f}" for m in means[4::5]) + f" (every {5 * args.window} steps)")
+    ax.set_xlabel("optimiser step")
+    ax.set_ylabel(f"DSM loss (mean over {args.window} steps)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=120)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
