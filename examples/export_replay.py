@@ -9,37 +9,41 @@ on any static web host and open play.html. This script then serves it on 127.0.0
 
 from __future__ import annotations
 
-import argparse
-import time
+from pathlib import Path
 
-from scorepa_viz.app.record import record
+import tyro
+
+from scorepa_viz.app.headless import record
 from scorepa_viz.app.replay import serve_replay
+from scorepa_viz.app.server import wait_for_interrupt
+from scorepa_viz.constants import Category
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--category", default="chair", choices=["chair", "table", "lamp"])
-    ap.add_argument("--shape", type=int, default=12, help="index into the fixed test split")
-    ap.add_argument("--samples", type=int, default=4)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--every", type=int, default=2, help="keep every n-th update (and the last)")
-    ap.add_argument("--out", default="chair_replay")
-    ap.add_argument("--no-serve", action="store_true", help="only write the folder")
-    args = ap.parse_args()
+def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: int = 0, every: int = 2,
+         out: Path = Path("chair_replay"), no_serve: bool = False) -> None:
+    """Export the replay, then serve it.
 
-    folder = record(None, replay_out=args.out, category=args.category, shape=args.shape, samples=args.samples,
-                    seed=args.seed, every=args.every)["replay"]
+    Args:
+        category: chair, table or lamp.
+        shape: index into the fixed test split.
+        samples: K samples side by side.
+        seed: seed of the initial noise.
+        every: keep every n-th update (and the last).
+        out: the folder to write.
+        no_serve: only write the folder.
+    """
+    folder = record(None, replay_out=out, category=category, shape=shape, samples=samples, seed=seed,
+                    every=every)["replay"]
     print(f"wrote {folder}/")
-    if args.no_serve:
+    if no_serve:
         return
     httpd, url = serve_replay(folder)
     print(f"open {url}  (Ctrl-C to stop)")
     try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
+        wait_for_interrupt()
+    finally:
         httpd.shutdown()
 
 
 if __name__ == "__main__":
-    main()
+    tyro.cli(main, description=__doc__)

@@ -1,6 +1,7 @@
 """Record a coarse-to-fine sampling video of a test chair: K samples side by side, every 2nd update.
 
     python examples/record_video.py --category chair --shape 12 --samples 4 --out chair.mp4
+    python examples/record_video.py --sampler pc --sampler.steps 500 --out chair_pc.mp4
 
 The frames are rendered by Debian's headless chromium (/usr/bin/chromium) connected to the viewer,
 so the video shows exactly what the viewer shows; step, phase and sigma(t) are drawn into each frame.
@@ -9,28 +10,35 @@ Name the file .gif for a GIF. Same as `scorepa-viz record ...`.
 
 from __future__ import annotations
 
-import argparse
+from pathlib import Path
 
-from scorepa_viz.app.record import record
+import tyro
+
+from scorepa_viz.app.headless import record
 from scorepa_viz.app.video import parse_size
+from scorepa_viz.cli import SamplerFlags, sampler_config
+from scorepa_viz.constants import Category
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--category", default="chair", choices=["chair", "table", "lamp"])
-    ap.add_argument("--shape", type=int, default=12, help="index into the fixed test split")
-    ap.add_argument("--samples", type=int, default=4)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--sampler", default="fpc", choices=["fpc", "pc", "fpc-nodecay", "ode"])
-    ap.add_argument("--every", type=int, default=2, help="render every n-th update (and the last)")
-    ap.add_argument("--size", default="1280x720")
-    ap.add_argument("--out", default="chair.mp4")
-    args = ap.parse_args()
+def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: int = 0,
+         sampler: SamplerFlags = SamplerFlags(), every: int = 2, size: str = "1280x720",
+         out: Path = Path("chair.mp4")) -> None:
+    """Record the video.
 
-    written = record(args.out, category=args.category, shape=args.shape, sampler=args.sampler,
-                     samples=args.samples, seed=args.seed, every=args.every, size=parse_size(args.size))
+    Args:
+        category: chair, table or lamp.
+        shape: index into the fixed test split.
+        samples: K samples side by side.
+        seed: seed of the initial noise.
+        sampler: the sampler and its knobs (defaults: the category's).
+        every: render every n-th update (and the last).
+        size: WIDTHxHEIGHT.
+        out: the .mp4 or .gif to write.
+    """
+    written = record(out, category=category, shape=shape, config=sampler_config(sampler, category), samples=samples, seed=seed, every=every,
+                     size=parse_size(size))
     print(f"wrote {written['video']}")
 
 
 if __name__ == "__main__":
-    main()
+    tyro.cli(main, description=__doc__)

@@ -5,9 +5,8 @@
 
 from __future__ import annotations
 
-import argparse
-
 import torch
+import tyro
 
 from scorepa_viz.assemble import assemble_steps
 from scorepa_viz.checkpoint import load_checkpoint
@@ -16,26 +15,29 @@ from scorepa_viz.data.h5format import ShapeFile
 from scorepa_viz.geometry import pose6_to_pose7
 from scorepa_viz.metrics import assembly_metrics, qds_wqds
 from scorepa_viz.paths import default_checkpoint, test_split
-from scorepa_viz.samplers import SamplerConfig, default_snr
+from scorepa_viz.constants import Category
+from scorepa_viz.samplers import SamplerConfig
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--category", default="chair", choices=["chair", "table", "lamp"])
-    ap.add_argument("--shape", type=int, default=12, help="index into the fixed test split")
-    ap.add_argument("--samples", type=int, default=4)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--sampler", default="fpc", choices=["fpc", "pc", "fpc-nodecay", "ode"])
-    args = ap.parse_args()
+def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: int = 0,
+         sampler: str = "fpc") -> None:
+    """Sample and score.
 
-    model = load_checkpoint(default_checkpoint(args.category), category=args.category).model
-    record = ShapeFile(test_split(args.category))[args.shape]
-    batch = collate([record], shuffle=True, generator=torch.Generator().manual_seed(args.seed))
-    config = SamplerConfig(sampler=args.sampler, snr=default_snr(args.category))
+    Args:
+        category: chair, table or lamp.
+        shape: index into the fixed test split.
+        samples: K assemblies.
+        seed: seed of the shuffle and of the initial noise.
+        sampler: fpc, pc, fpc-nodecay or ode (its knobs: the category's defaults).
+    """
+    model = load_checkpoint(default_checkpoint(category), category=category).model
+    record = ShapeFile(test_split(category))[shape]
+    batch = collate([record], shuffle=True, generator=torch.Generator().manual_seed(seed))
+    config = SamplerConfig.for_category(category, sampler=sampler)
 
     # The sampler is a generator: every update arrives as a Step record; keep what you need.
     sigmas, last = [], None
-    for step in assemble_steps(model, batch, config, args.samples, torch.Generator().manual_seed(args.seed)):
+    for step in assemble_steps(model, batch, config, samples, torch.Generator().manual_seed(seed)):
         sigmas.append(step.sigma)
         last = step
     print(f"{record.shape_id}: {record.num_parts} parts, {len(sigmas)} updates, "
@@ -44,7 +46,7 @@ def main() -> None:
     pred7 = pose6_to_pose7(last.x_mean)  # (K, P, 7): translation + quaternion wxyz
     m = assembly_metrics(batch.part_pcs[0], pred7, batch.poses7[0], batch.geo_part_ids[0],
                          batch.contact_points[0], batch.valid[0], sym=batch.sym[0])
-    for k in range(args.samples):
+    for k in range(samples):
         print(f"sample {k}: SCD {m.scd[k]:.5f}  PA {100 * m.part_correct[k].sum() / m.n_parts:.1f}%  "
               f"CA {100 * m.ca[k]:.1f}%")
     qds, wqds = qds_wqds(m.scd_between, m.ca)
@@ -52,4 +54,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    tyro.cli(main, description=__doc__)

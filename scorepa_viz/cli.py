@@ -1,7 +1,8 @@
-"""`scorepa-viz`: the viewer by default, plus `data`, `train`, `eval`, `record`, `replay` and
-`import-official` / `export-official` subcommands.
+"""`scorepa-viz`: one tyro entry point; the viewer by default, and the `data`, `train`, `eval`, `record`,
+`replay`, `import-official` and `export-official` subcommands.
 
     scorepa-viz --category chair                      launch the viewer (same as `scorepa-viz view ...`)
+    scorepa-viz --category chair --sampler.steps 500  ... with other sampler knobs (any SamplerConfig field)
     scorepa-viz data generate|convert-dgl|preview     datasets
     scorepa-viz data import-mesh FILE... --out F      your own furniture (GLB/GLTF/OBJ/PLY, a file a shape)
     scorepa-viz train --category chair                train (or `--model bglobal`)
@@ -9,24 +10,108 @@
     scorepa-viz record ... / replay <file>            videos and standalone replays
     scorepa-viz import-official|export-official       the paper's pretrained state dicts <-> our checkpoints
 
-Errors in what the user passed (files, categories, values) print one line and exit with status 2;
-set SCOREPA_DEBUG=1 for the traceback.
+Every command is here; what they do lives in the library modules. Errors in what the user passed
+(files, categories, values) print one line and exit with status 2; set SCOREPA_DEBUG=1 for the traceback.
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import sys
+import typing
+from dataclasses import asdict, dataclass, field, fields, make_dataclass
+from functools import partial
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Annotated, Any, Literal, Optional, Union
 
 import tyro
+from tqdm import tqdm
 
-Category = Literal["chair", "table", "lamp"]
+from .app.address import check_serve_address
+from .app.headless import CHROMIUM, record
+from .app.replay import serve_replay
+from .app.server import run_viewer, wait_for_interrupt
+from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from .constants import MAX_SAMPLES, Category
+from .data.dgl import DGLError, iter_dgl_split, read_shape_ids
+from .data.generate import generate_record
+from .data.h5format import DatasetError, ShapeFile, write_shapes
+from .data.mesh_import import import_mesh_files, unit_scale
+from .data.preview import render_grid
+from .evaluate import run_evaluation
+from .metrics_official import BATCH_SIZE
+from .official import export_official, import_official
+from .app.video import parse_size
+from .paths import default_checkpoint
+from .samplers import SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
+from .signals import describe as describe_interrupt, exit_status, interruptible
+from .train import TrainConfig, train
 
 
 class UserError(Exception):
     """A problem with what the user asked for; printed as one line."""
+
+
+# -- the sampler's flags -----------------------------------------------------------------------------
+def _sampler_flags() -> type:
+    """A dataclass of SamplerConfig's fields as `--sampler.<field>` flags (the sampler's name as `--sampler`).
+
+    Generated from SamplerConfig, so a new field is a new flag. A field whose default differs by
+    category (r) defaults to None here: the category's value (SamplerConfig.for_category).
+    """
+    hints = typing.get_type_hints(SamplerConfig)
+    paper = SamplerConfig()
+    by_category = {f.name for f in fields(SamplerConfig)
+                   if any(getattr(SamplerConfig.for_category(c), f.name) != getattr(paper, f.name) for c in TUNED_SNR)}
+    specs = []
+    for f in fields(SamplerConfig):
+        knob = SAMPLER_KNOBS[f.name]
+        kind = Literal[knob.choices] if knob.choices else hints[f.name]
+        if f.name in by_category:
+            kind = Annotated[Optional[kind], tyro.conf.arg(help=f"{knob.label} (default: the category's, "
+                                                                f"{', '.join(f'{c} {getattr(SamplerConfig.for_category(c), f.name):g}' for c in TUNED_SNR)})")]
+            specs.append((f.name, kind, field(default=None)))
+        elif f.name == "sampler":  # `--sampler fpc`, as `record` always spelled it
+            specs.append((f.name, Annotated[kind, tyro.conf.arg(name="sampler", prefix_name=False,
+                                                                help="fpc, pc, fpc-nodecay or ode")],
+                          field(default=f.default)))
+        else:
+            specs.append((f.name, Annotated[kind, tyro.conf.arg(help=knob.label)], field(default=f.default)))
+    return make_dataclass("SamplerFlags", specs, frozen=True)
+
+
+SamplerFlags = _sampler_flags()
+
+
+def sampler_config(flags: Any, category: str) -> SamplerConfig:
+    """The SamplerConfig the flags ask for: the category's defaults, with what was given."""
+    return SamplerConfig.for_category(category, **{k: v for k, v in asdict(flags).items() if v is not None})
+
+
+# -- view (the default) ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class View:
+    """Serve the interactive Score-PA viewer and print the URL to open."""
+
+    category: Category = "chair"  # chair, table or lamp.
+    checkpoint: Optional[Path] = None  # Score-PA checkpoint (default: the shipped one; without it, an UNTRAINED network, labelled so).
+    data: Optional[Path] = None  # HDF5 dataset file (default: the fixed test split).
+    host: str = "127.0.0.1"  # interface to serve on (keep 127.0.0.1 unless you mean to share it).
+    port: int = 8080  # port to serve on; the next free one when taken.
+    bglobal_checkpoint: Optional[Path] = None  # B-Global checkpoint shown beside the samples (default: the shipped one, if any).
+    samples: int = 4  # initial number K of side-by-side samples (1-10).
+    max_fps: float = 30.0  # most frames a second streamed to each browser tab.
+    allow_remote: bool = False  # permit a --host other than loopback (the GUI has no access control).
+    sampler: SamplerFlags = SamplerFlags()  # the knobs each tab starts with.
+
+    def run(self) -> None:
+        if not 1 <= self.samples <= MAX_SAMPLES:
+            raise UserError(f"--samples must be between 1 and {MAX_SAMPLES}, got {self.samples}")
+        run_viewer(category=self.category, checkpoint=self.checkpoint, data=self.data, host=self.host,
+                   port=self.port, bglobal_checkpoint=self.bglobal_checkpoint, samples=self.samples,
+                   max_fps=self.max_fps, allow_remote=self.allow_remote,
+                   sampler=sampler_config(self.sampler, self.category))
 
 
 # -- data ----------------------------------------------------------------------------------------
@@ -42,11 +127,6 @@ def data_generate(category: Category, out: Path, split: str = "train", num: int 
         seed: split seed; shape i depends only on (seed, i).
         workers: processes generating in parallel.
     """
-    from tqdm import tqdm
-
-    from .data.generate import generate_record
-    from .data.h5format import write_shapes
-
     if num < 1:
         raise UserError(f"--num must be >= 1, got {num}")
 
@@ -55,22 +135,13 @@ def data_generate(category: Category, out: Path, split: str = "train", num: int 
             for i in range(num):
                 yield generate_record(category, seed, i)
             return
-        import multiprocessing as mp
-        from functools import partial
-
         with mp.get_context("fork").Pool(workers) as pool:
-            yield from pool.imap(partial(_gen_one, category, seed), range(num), chunksize=8)
+            yield from pool.imap(partial(generate_record, category, seed), range(num), chunksize=8)
 
     bar = tqdm(records(), total=num, desc=f"generate {category}/{split}")
     n = write_shapes(out, bar, category=category, split=split,
                      attrs={"generator": "scorepa_viz.data.synthetic", "seed": seed, "num": num})
     print(f"wrote {n} {category} shapes to {out}")
-
-
-def _gen_one(category, seed, i):
-    from .data.generate import generate_record
-
-    return generate_record(category, seed, i)
 
 
 def data_convert_dgl(root: Path, category: str, split: str, out: Path, trust_pickle: bool = False) -> None:
@@ -83,11 +154,6 @@ def data_convert_dgl(root: Path, category: str, split: str, out: Path, trust_pic
         out: the HDF5 file to write.
         trust_pickle: the .npy files are pickles, and loading a pickle can run code; pass this only for files you trust.
     """
-    from tqdm import tqdm
-
-    from .data.dgl import iter_dgl_split, read_shape_ids
-    from .data.h5format import write_shapes
-
     n_ids = len(read_shape_ids(root, category, split, trust_pickle))
     bar = tqdm(iter_dgl_split(root, category, split, trust_pickle), total=n_ids, desc=f"convert {category}/{split}")
     n = write_shapes(out, bar, category=category.lower(), split=split, attrs={"source": "dgl", "root": str(root)})
@@ -103,9 +169,6 @@ def data_preview(file: Path, out: Path, num: int = 16, cols: int = 4) -> None:
         num: how many shapes.
         cols: grid columns.
     """
-    from .data.h5format import ShapeFile
-    from .data.preview import render_grid
-
     f = ShapeFile(file)
     print(f"wrote {render_grid([f[i] for i in range(min(num, len(f)))], out, cols=cols)}")
 
@@ -125,9 +188,6 @@ def data_import_mesh(files: tyro.conf.Positional[list[Path]], category: Category
         split_connected: parts are the connected components of the meshes (one welded mesh, e.g. a PLY).
         seed: point-sampling seed; file i uses seed + i.
     """
-    from .data.h5format import write_shapes
-    from .data.mesh_import import import_mesh_files, unit_scale
-
     if scale is not None and units != "m":
         raise UserError("pass --scale or --units, not both")
     recs = import_mesh_files(files, category, seed=seed, up=up, to_metres=unit_scale(units, scale),
@@ -137,10 +197,22 @@ def data_import_mesh(files: tyro.conf.Positional[list[Path]], category: Category
     print(f"wrote {n} {category} shapes ({sum(r.num_parts for r in recs)} parts) to {out}")
 
 
-# -- train / eval ---------------------------------------------------------------------------------
-def train_cmd(cfg: "TrainConfig") -> None:  # noqa: F821 (resolved at call time)
-    from .train import train
+DataCommand = Union[
+    Annotated[Any, tyro.conf.subcommand("generate", constructor=data_generate)],
+    Annotated[Any, tyro.conf.subcommand("convert-dgl", constructor=data_convert_dgl)],
+    Annotated[Any, tyro.conf.subcommand("preview", constructor=data_preview)],
+    Annotated[Any, tyro.conf.subcommand("import-mesh", constructor=data_import_mesh)],
+]
 
+
+def data_cmd(command: tyro.conf.OmitArgPrefixes[DataCommand]) -> None:
+    """Datasets: generate synthetic shapes, convert the DGL data, import meshes, preview a file."""
+    # tyro has already run the chosen data subcommand (its constructor) to build `command`.
+
+
+# -- train / eval ---------------------------------------------------------------------------------
+def train_cmd(cfg: TrainConfig) -> None:
+    """Train Score-PA (or B-Global) after checking the settings, the run directory and the data."""
     cfg.validate()  # here, not in __post_init__: tyro would wrap the message in a box
     cfg.check_out_dir()  # before any work: a forgotten --resume must not replace hours of training
     if not cfg.data_path().exists():
@@ -149,65 +221,94 @@ def train_cmd(cfg: "TrainConfig") -> None:  # noqa: F821 (resolved at call time)
     train(cfg)
 
 
-def _run_data(argv: list[str]) -> None:
-    tyro.extras.subcommand_cli_from_dict(
-        {"generate": data_generate, "convert-dgl": data_convert_dgl, "preview": data_preview,
-         "import-mesh": data_import_mesh},
-        args=argv, prog="scorepa-viz data")
-
-
-def _run_train(argv: list[str]) -> None:
-    from .train import TrainConfig
-
-    train_cmd(tyro.cli(TrainConfig, args=argv, prog="scorepa-viz train"))
-
-
-def _run_eval(argv: list[str]) -> None:
-    from .evaluate import eval_cmd
-
-    # `--json FILE` is the short spelling of `--json-out FILE`.
-    argv = ["--json-out" if a == "--json" else "--json-out=" + a[7:] if a.startswith("--json=") else a for a in argv]
-    tyro.cli(eval_cmd, args=argv, prog="scorepa-viz eval")
-
-
-def view_cmd(category: Category = "chair", checkpoint: Optional[Path] = None, data: Optional[Path] = None,
-             host: str = "127.0.0.1", port: int = 8080, bglobal_checkpoint: Optional[Path] = None,
-             samples: int = 4, max_fps: float = 30.0, allow_remote: bool = False) -> None:
-    """Serve the interactive Score-PA viewer and print the URL to open.
+def eval_cmd(category: Category = "chair", checkpoint: Optional[Path] = None,
+             bglobal_checkpoint: Optional[Path] = None, data: Optional[Path] = None, samples: int = 10,
+             sampler_sweep: bool = False, shapes: Optional[int] = None, seed: int = 0,
+             json_out: Annotated[Optional[Path], tyro.conf.arg(aliases=("--json",))] = None,
+             threads: Optional[int] = None, methods: Optional[tuple[str, ...]] = None,
+             protocol: Literal["ours", "official", "both"] = "ours", official_batch_size: int = BATCH_SIZE,
+             predictions_out: Optional[Path] = None, sampler: SamplerFlags = SamplerFlags()) -> None:
+    """Evaluate on the fixed test split: Table 1 form (Score-PA FPC-300 and B-Global), or Table 2 (--sampler-sweep).
 
     Args:
         category: chair, table or lamp.
-        checkpoint: Score-PA checkpoint (default: the shipped one; without it, an UNTRAINED network, labelled so).
-        data: HDF5 dataset file (default: the fixed test split).
-        host: interface to serve on (keep 127.0.0.1 unless you mean to share it).
-        port: port to serve on; the next free one when taken.
-        bglobal_checkpoint: B-Global checkpoint shown beside the samples (default: the shipped one, if any).
-        samples: initial number K of side-by-side samples (1-10).
-        max_fps: most frames a second streamed to each browser tab.
-        allow_remote: permit a --host other than loopback (the GUI has no access control).
+        checkpoint: Score-PA checkpoint (default: the shipped one).
+        bglobal_checkpoint: B-Global checkpoint (default: the shipped one, if it exists).
+        data: an HDF5 dataset file (default: the fixed test split). Contacts are computed when absent.
+        samples: K assemblies per shape (minimum matching over them).
+        sampler_sweep: the Table 2 form: PC at several N, FPC without decay, FPC-200/250/300.
+        shapes: evaluate only the first this many shapes.
+        seed: sampling seed.
+        json_out: write every number and the exact settings here (paths relative to the project root).
+        threads: torch CPU threads.
+        methods: run only these rows (e.g. fpc-300 b-global pc-300); default: all rows of the form.
+        protocol: ours (scorepa_viz.metrics), official (the authors' test code, quirks included) or both.
+        official_batch_size: shapes per batch of the official protocol, whose CA takes the best of K per batch.
+        predictions_out: write every sample's predicted poses to this HDF5 file (written atomically).
+        sampler: the Score-PA rows' knobs (Table 2 varies the sampler and N around them).
     """
-    from .app.server import run_viewer
-
-    if not 1 <= samples <= 10:
-        raise UserError(f"--samples must be between 1 and 10, got {samples}")
-    run_viewer(category=category, checkpoint=checkpoint, data=data, host=host, port=port,
-               bglobal_checkpoint=bglobal_checkpoint, samples=samples, max_fps=max_fps, allow_remote=allow_remote)
+    run_evaluation(category, checkpoint, bglobal_checkpoint, data, samples, sampler_sweep, shapes, seed, json_out,
+                   threads, methods, protocol, official_batch_size, predictions_out,
+                   sampler=sampler_config(sampler, category))
 
 
-def _run_view(argv: list[str]) -> None:
-    tyro.cli(view_cmd, args=argv, prog="scorepa-viz")
+# -- record / replay --------------------------------------------------------------------------------
+def record_cmd(out: Optional[Path] = None, category: Category = "chair", shape: int = 0, samples: int = 4,
+               seed: int = 0, every: int = 2, fps: float = 30.0, size: str = "1280x720", gif: bool = False,
+               checkpoint: Optional[Path] = None, data: Optional[Path] = None, compare: bool = False,
+               replay_out: Optional[Path] = None, chromium: str = CHROMIUM,
+               sampler: SamplerFlags = SamplerFlags()) -> None:
+    """Record a coarse-to-fine sampling video (mp4 or GIF) of one test shape, headless; and/or export a replay.
+
+    Args:
+        out: the video to write; .mp4 (H.264) or .gif (also --gif).
+        category: chair, table or lamp.
+        shape: index into the test split.
+        samples: K samples side by side (1-10).
+        seed: seed of the initial noise.
+        every: render every n-th update of the reverse SDE (the last one always).
+        fps: frames per second of the video (and of the replay).
+        size: video size WIDTHxHEIGHT (rounded down to even); chromium's page is this size.
+        gif: force a GIF; without it, the extension of --out decides (.gif or .mp4).
+        checkpoint: the score network (default: the shipped one, or an UNTRAINED network).
+        data: an HDF5 dataset file (default: the fixed test split).
+        compare: two rows, PC and FPC from the same initial noise.
+        replay_out: also write a standalone replay folder here; without --out, only that (no browser needed).
+        chromium: the chromium executable (Debian's; never downloaded).
+        sampler: the sampler (--sampler fpc|pc|fpc-nodecay|ode) and its knobs (--sampler.steps N, ...).
+    """
+    written = record(out, category=category, shape=shape, config=sampler_config(sampler, category), samples=samples,
+                     seed=seed, compare=compare, every=every, fps=fps, size=parse_size(size),
+                     gif=True if gif else None, checkpoint=checkpoint, data=data, replay_out=replay_out,
+                     chromium=chromium)
+    if "video" in written:
+        print(f"wrote {written['video']}")
+    if "replay" in written:
+        print(f"wrote {written['replay']}/ (serve it: scorepa-viz replay {written['replay']})")
 
 
-def _run_record(argv: list[str]) -> None:
-    from .app.record import record_cmd
+def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127.0.0.1",
+               allow_remote: bool = False) -> None:
+    """Serve an exported replay folder (or a .viser file) locally and print the URL that plays it.
 
-    tyro.cli(record_cmd, args=argv, prog="scorepa-viz record")
-
-
-def _run_replay(argv: list[str]) -> None:
-    from .app.replay import replay_cmd
-
-    tyro.cli(replay_cmd, args=argv, prog="scorepa-viz replay")
+    Args:
+        path: a folder written by `scorepa-viz record --replay-out` or the viewer's Export replay, or a .viser file.
+        port: the port to serve on (0: a free one).
+        host: the address to serve on (127.0.0.1: this machine only).
+        allow_remote: permit a host other than loopback (anyone who can reach it can watch).
+    """
+    warning = check_serve_address(host, port, allow_remote)
+    if warning:
+        print(warning, flush=True)
+    try:
+        httpd, url = serve_replay(path, host, port)
+    except OSError as e:  # the port is taken, say
+        raise ValueError(f"can't serve on {host}:{port} ({e.strerror or e})") from None
+    print(f"serving {path} — open {url}  (Ctrl-C to stop)", flush=True)
+    try:
+        wait_for_interrupt()
+    finally:
+        httpd.shutdown()
 
 
 # -- the official implementation's models ---------------------------------------------------------
@@ -219,12 +320,8 @@ def import_official_cmd(path: tyro.conf.Positional[Path], category: Category, ou
         category: chair, table or lamp: what the model was trained on.
         out: the checkpoint to write (default: checkpoints/<category>_official.safetensors).
     """
-    from .checkpoint import save_checkpoint
-    from .official import import_official
-    from .paths import CHECKPOINT_DIR
-
     model, meta = import_official(path, category)
-    out = out if out is not None else CHECKPOINT_DIR / f"{category}_official.safetensors"
+    out = out if out is not None else default_checkpoint(category, "official")
     save_checkpoint(out, model, meta)
     print(f"wrote {out} (feat_len {model.config.feat_len}, sha256 {meta['provenance']['sha256'][:12]}...)")
 
@@ -236,50 +333,49 @@ def export_official_cmd(checkpoint: tyro.conf.Positional[Path], out: Path) -> No
         checkpoint: our .safetensors checkpoint (graph and instance label "official", the paper's encoder).
         out: the .pth to write.
     """
-    from .checkpoint import load_checkpoint
-    from .official import export_official
-
     flags = export_official(load_checkpoint(checkpoint, kind="score").model, out)
     print(f"wrote {out}; the official test.py loads it with --model_dir {out} "
           + " ".join(f"--{k} {v:g}" for k, v in flags.items()))
 
 
-def _run_import_official(argv: list[str]) -> None:
-    tyro.cli(import_official_cmd, args=argv, prog="scorepa-viz import-official")
-
-
-def _run_export_official(argv: list[str]) -> None:
-    tyro.cli(export_official_cmd, args=argv, prog="scorepa-viz export-official")
-
-
-COMMANDS = {"data": _run_data, "train": _run_train, "eval": _run_eval, "view": _run_view,
-            "record": _run_record, "replay": _run_replay,
-            "import-official": _run_import_official, "export-official": _run_export_official}
+# -- the entry point --------------------------------------------------------------------------------
+# The viewer is a dataclass so that it can be the default subcommand (its flags select it); the other
+# commands are functions that tyro calls with the parsed flags (a subcommand's constructor).
+Command = Union[
+    Annotated[View, tyro.conf.subcommand("view")],
+    Annotated[Any, tyro.conf.subcommand("data", constructor=data_cmd)],
+    Annotated[TrainConfig, tyro.conf.subcommand("train", description="Train Score-PA (or --model bglobal).")],
+    Annotated[Any, tyro.conf.subcommand("eval", constructor=eval_cmd)],
+    Annotated[Any, tyro.conf.subcommand("record", constructor=record_cmd)],
+    Annotated[Any, tyro.conf.subcommand("replay", constructor=replay_cmd)],
+    Annotated[Any, tyro.conf.subcommand("import-official", constructor=import_official_cmd)],
+    Annotated[Any, tyro.conf.subcommand("export-official", constructor=export_official_cmd)],
+]
 
 
 def main(argv: list[str]) -> int:
-    from .checkpoint import CheckpointError
-    from .data.dgl import DGLError
-    from .data.h5format import DatasetError
-
-    if argv and argv[0] in COMMANDS:
-        run, rest = COMMANDS[argv[0]], argv[1:]
-    else:
-        run, rest = _run_view, argv
     try:
-        run(rest)
+        chosen = tyro.cli(Command, args=argv, prog="scorepa-viz", default=View(),
+                          config=(tyro.conf.CascadeSubcommandArgs,))
+        if isinstance(chosen, View):
+            chosen.run()
+        elif isinstance(chosen, TrainConfig):
+            train_cmd(chosen)
     except (UserError, DatasetError, CheckpointError, DGLError, ValueError, FileNotFoundError) as e:
         if os.environ.get("SCOREPA_DEBUG"):
             raise
         print(f"scorepa-viz: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt as e:  # Ctrl-C, SIGINT or SIGTERM (signals.interruptible): 130 or 143
+        print(f"scorepa-viz: {describe_interrupt(e)}", file=sys.stderr)
+        return exit_status(e)
     return 0
 
 
 def entrypoint() -> None:
-    sys.exit(main(sys.argv[1:]))
+    with interruptible():  # SIGTERM cleans up like Ctrl-C: temporary files go, outputs stay whole
+        status = main(sys.argv[1:])
+    sys.exit(status)
 
 
 if __name__ == "__main__":

@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import subprocess
-import tempfile
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Optional
 
 import h5py
 import numpy as np
@@ -28,6 +26,7 @@ import torch
 from tqdm import tqdm
 
 from .assemble import assemble
+from .atomic import OutputError, atomic_path, check_output_path, write_text
 from .baselines import BGlobal
 from .checkpoint import load_checkpoint
 from .data.dataset import collate
@@ -37,7 +36,7 @@ from .metrics import AssemblyMetrics, MetricTotals, assembly_metrics, pairwise_s
 from .metrics_official import BATCH_SIZE, OfficialTotals, official_batch_metrics
 from .model import ScoreNet
 from .paths import REPO_ROOT, default_checkpoint, test_split
-from .samplers import SamplerConfig, default_snr
+from .samplers import SamplerConfig
 
 DIVERSITY_POINTS = 250  # points per part for the K x K SCD of QDS / WQDS (cost: K^2 / 2 chamfers)
 PROTOCOLS = ("ours", "official")
@@ -50,15 +49,25 @@ class Method:
     sampler: SamplerConfig | None  # None: a deterministic regressor (B-Global)
 
 
-def table1_methods(category: str) -> list[Method]:
-    return [Method("fpc-300", SamplerConfig(steps=250, final_corrector_steps=50, snr=default_snr(category)))]
+def method_name(cfg: SamplerConfig) -> str:
+    """A row's name: the sampler and its network evaluations per sample, N + C_F for FPC (fpc-300)."""
+    return f"{cfg.sampler}-{cfg.steps + (cfg.final_corrector_steps if cfg.sampler.startswith('fpc') else 0)}"
 
 
-def table2_methods(category: str, pc_steps: tuple[int, ...] = (300, 400, 500)) -> list[Method]:
-    r = default_snr(category)
-    methods = [Method(f"pc-{n}", SamplerConfig(sampler="pc", steps=n, snr=r)) for n in pc_steps]
-    methods.append(Method("fpc-nodecay-300", SamplerConfig(sampler="fpc-nodecay", steps=250, final_corrector_steps=50, snr=r)))
-    methods += [Method(f"fpc-{n + 50}", SamplerConfig(steps=n, final_corrector_steps=50, snr=r)) for n in (150, 200, 250)]
+def table1_methods(category: str, sampler: SamplerConfig | None = None) -> list[Method]:
+    """Score-PA with `sampler` (default: the category's, FPC N 250 + C_F 50: fpc-300)."""
+    cfg = sampler or SamplerConfig.for_category(category)
+    return [Method(method_name(cfg), cfg)]
+
+
+def table2_methods(category: str, pc_steps: tuple[int, ...] = (300, 400, 500),
+                   sampler: SamplerConfig | None = None) -> list[Method]:
+    """PC at several N, FPC without decay, FPC at three N; the other knobs from `sampler` (default: the category's)."""
+    base = sampler or SamplerConfig.for_category(category)
+    fpc = replace(base, sampler="fpc", final_corrector_steps=50)
+    methods = [Method(f"pc-{n}", replace(base, sampler="pc", steps=n)) for n in pc_steps]
+    methods.append(Method("fpc-nodecay-300", replace(fpc, sampler="fpc-nodecay", steps=250)))
+    methods += [Method(f"fpc-{n + 50}", replace(fpc, steps=n)) for n in (150, 200, 250)]
     return methods
 
 
@@ -143,29 +152,17 @@ def format_table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: Optional[Path] = None,
-             bglobal_checkpoint: Optional[Path] = None, data: Optional[Path] = None, samples: int = 10,
-             sampler_sweep: bool = False, shapes: Optional[int] = None, seed: int = 0,
-             json_out: Optional[Path] = None, threads: Optional[int] = None,
-             methods: Optional[tuple[str, ...]] = None, protocol: Literal["ours", "official", "both"] = "ours",
-             official_batch_size: int = BATCH_SIZE, predictions_out: Optional[Path] = None) -> None:
-    """Evaluate on the fixed test split: Table 1 form (Score-PA FPC-300 and B-Global), or Table 2 (--sampler-sweep).
+def run_evaluation(category: str = "chair", checkpoint: Optional[Path] = None,
+                   bglobal_checkpoint: Optional[Path] = None, data: Optional[Path] = None, samples: int = 10,
+                   sampler_sweep: bool = False, shapes: Optional[int] = None, seed: int = 0,
+                   json_out: Optional[Path] = None, threads: Optional[int] = None,
+                   methods: Optional[tuple[str, ...]] = None, protocol: str = "ours",
+                   official_batch_size: int = BATCH_SIZE, predictions_out: Optional[Path] = None,
+                   sampler: SamplerConfig | None = None) -> list[dict]:
+    """Evaluate on the fixed test split, print the tables, write what was asked; returns the result rows.
 
-    Args:
-        category: chair, table or lamp.
-        checkpoint: Score-PA checkpoint (default: the shipped one).
-        bglobal_checkpoint: B-Global checkpoint (default: the shipped one, if it exists).
-        data: an HDF5 dataset file (default: the fixed test split). Contacts are computed when absent.
-        samples: K assemblies per shape (minimum matching over them).
-        sampler_sweep: the Table 2 form: PC at several N, FPC without decay, FPC-200/250/300.
-        shapes: evaluate only the first this many shapes.
-        seed: sampling seed.
-        json_out: write every number and the exact settings here (paths relative to the project root).
-        threads: torch CPU threads.
-        methods: run only these rows (e.g. fpc-300 b-global pc-300); default: all rows of the form.
-        protocol: ours (scorepa_viz.metrics), official (the authors' test code, quirks included) or both.
-        official_batch_size: shapes per batch of the official protocol, whose CA takes the best of K per batch.
-        predictions_out: write every sample's predicted poses to this HDF5 file (written atomically).
+    The arguments are `scorepa-viz eval`'s (see cli.eval_cmd); sampler: the Score-PA rows' knobs
+    (default: SamplerConfig.for_category(category)).
     """
     if samples < 1:
         raise ValueError(f"--samples must be >= 1, got {samples}")
@@ -184,7 +181,7 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
     loaded = load_checkpoint(ckpt, category=category, kind="score")
     _check_part_count(file, loaded.model, data)
     results = []
-    rows = table2_methods(category) if sampler_sweep else table1_methods(category)
+    rows = table2_methods(category, sampler=sampler) if sampler_sweep else table1_methods(category, sampler)
     known = [m.name for m in rows] + ([] if sampler_sweep else ["b-global"])
     unknown = sorted(set(methods or ()) - set(known))
     if unknown:
@@ -232,9 +229,9 @@ def eval_cmd(category: Literal["chair", "table", "lamp"] = "chair", checkpoint: 
                     "official_batch_size": official_batch_size, "official_match_seed": seed + 2,
                     "predictions_out": project_path(predictions_out) if predictions_out else None,
                     "git_commit": commit}
-        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
-        Path(json_out).write_text(json.dumps({"results": results, "settings": settings}, indent=2) + "\n")
+        write_text(json_out, json.dumps({"results": results, "settings": settings}, indent=2) + "\n")
         print(f"wrote {json_out}")
+    return results
 
 
 def project_path(path: Path) -> str:
@@ -266,24 +263,26 @@ def git_commit() -> str | None:
 def write_predictions(path: Path, predictions: dict[str, dict], attrs: dict) -> None:
     """Write {method: {"poses": {shape id: (K, P, 7)}, "attrs": {...}}} to HDF5 at `path`, atomically:
     /<method>/<shape id> datasets, `attrs` on the file and each method's attrs on its group."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs.update(attrs)
-            for name, entry in predictions.items():
-                g = f.create_group(name)
-                g.attrs.update(entry["attrs"])
-                for shape_id, poses in entry["poses"].items():
-                    if "/" in shape_id:
-                        raise ValueError(f"shape id {shape_id!r} cannot name an HDF5 dataset")
-                    g.create_dataset(shape_id, data=np.asarray(poses, dtype=np.float32))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs.update(attrs)
+        for name, entry in predictions.items():
+            g = f.create_group(name)
+            g.attrs.update(entry["attrs"])
+            for shape_id, poses in entry["poses"].items():
+                if "/" in shape_id:
+                    raise ValueError(f"shape id {shape_id!r} cannot name an HDF5 dataset")
+                g.create_dataset(shape_id, data=np.asarray(poses, dtype=np.float32))
+
+
+def check_outputs(json_out: Optional[Path] = None, predictions_out: Optional[Path] = None) -> None:
+    """Before an evaluation starts: the --json and --predictions-out files can be written (their
+    folders exist or can be made, are writable, have room), and are two different files.
+    Raises OutputError (one line); call it before loading anything."""
+    outs = [Path(p) for p in (json_out, predictions_out) if p is not None]
+    for p in outs:
+        check_output_path(p)
+    if len(outs) == 2 and outs[0].resolve() == outs[1].resolve():
+        raise OutputError(f"{outs[0]}: given as both --json and --predictions-out")
 
 
 def _check_part_count(file: ShapeFile, model: torch.nn.Module, where: Path) -> None:

@@ -304,8 +304,9 @@ def pairwise_shape_chamfer(
     """SCD between every two of K assemblies -> (K, K), symmetric, zero diagonal.
 
     part_pcs (P, N, 3); pose7 (K, P, 7); valid (P,) bool. The distance D of QDS / WQDS. On the
-    KD-tree path (see `chamfer`) each of the K shapes is indexed once for its K - 1 pairs, and
-    `cancelled()` (None: never) is asked before each pair: raises MetricsCancelled when it is true.
+    KD-tree path (see `chamfer`) each of the K shapes is indexed once and queried once, with the
+    points of the other K - 1 shapes stacked (on every core), and `cancelled()` (None: never) is
+    asked before each shape's query: raises MetricsCancelled when it is true.
     """
     valid = _check_shape_inputs(part_pcs, pose7, valid)
     k = pose7.shape[0]
@@ -317,10 +318,22 @@ def pairwise_shape_chamfer(
     # Chamfer is symmetric: one evaluation per unordered pair.
     if _use_kdtree("auto", shapes):
         clouds = _KdClouds(shapes, None)
-        d_ij = []
-        for a, b in zip(i.tolist(), j.tolist()):
-            _check_cancelled(cancelled)
-            d_ij.append(_kd_pair(clouds, a, clouds, b))
+        if not all(clouds.ok):
+            d_ij = [_kd_pair(clouds, a, clouds, b) for a, b in zip(i.tolist(), j.tolist())]
+        else:
+            # to[s, t]: mean over shape s's points of the squared distance to the nearest point of t;
+            # one query of t's tree answers every s (the same numbers as one query per pair, as
+            # `_kd_pair` makes them, in K calls instead of K (K - 1)).
+            n = len(clouds.points[0])
+            to = np.zeros((k, k))
+            for t in range(k):
+                _check_cancelled(cancelled)
+                others = [s for s in range(k) if s != t]
+                dist = clouds.tree(t).query(np.concatenate([clouds.points[s] for s in others]), workers=-1)[0]
+                for r, s in enumerate(others):
+                    part = dist[r * n : (r + 1) * n]
+                    to[s, t] = np.mean(part * part)
+            d_ij = [float(to[a, b] + to[b, a]) for a, b in zip(i.tolist(), j.tolist())]
         d_ij = torch.tensor(d_ij, dtype=torch.float64).to(d.dtype)
     else:
         _check_cancelled(cancelled)

@@ -11,7 +11,7 @@ Batches are padded: poses (B, P, 6), part clouds (B, P, N, 3), valid (B, P) bool
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
@@ -128,7 +128,27 @@ class PointNetEncoder(nn.Module):
         self.head = nn.Sequential(nn.Linear(c_in, feat_len), nn.BatchNorm1d(feat_len), nn.ReLU())
 
     def forward(self, pcs: torch.Tensor) -> torch.Tensor:
-        """pcs: (M, N, 3) part clouds -> (M, feat_len)."""
+        """pcs: (M, N, 3) part clouds -> (M, feat_len).
+
+        The kernel-1 Conv1d layers run as one matmul over all M*N points, channels last, and
+        BatchNorm1d over the same (M*N, C) rows: the same function and statistics as
+        `Sequential(Conv1d, BatchNorm1d, ReLU)` on (M, C, N) (the weights stay Conv1d's, so
+        checkpoints are unchanged), about 1.7x faster forward and backward on the CPU
+        (benchmarks/train.py). The max-pool takes `max` with indices, whose backward scatters to
+        the winners instead of building a mask over every point.
+        """
+        M, N, _ = pcs.shape
+        x = pcs.reshape(M * N, 3)
+        for layer in self.point_mlp:
+            if isinstance(layer, nn.Conv1d):
+                x = nn.functional.linear(x, layer.weight.squeeze(-1), layer.bias)  # (M*N, C)
+            else:
+                x = layer(x)  # BatchNorm1d on (rows, C) normalises per channel, as on (M, C, N)
+        pooled = x.reshape(M, N, -1).max(dim=1).values  # (M, C)
+        return self.head(pooled)
+
+    def forward_reference(self, pcs: torch.Tensor) -> torch.Tensor:
+        """The layer-by-layer form on (M, C, N), as the official code runs it (for tests/benchmarks)."""
         x = self.point_mlp(pcs.transpose(1, 2))  # (M, C, N)
         return self.head(x.amax(dim=-1))
 
@@ -174,8 +194,27 @@ class EdgeConv(nn.Module):
         msg = self.lin2(edge)  # (B, P_i, P_j, out)
         if edges is not None:
             msg = msg.masked_fill(~edges[..., None], float("-inf"))
-        out = msg.amax(dim=2)
+        # Under autograd, max with indices: its backward scatters to the winning edge, where amax's
+        # builds and normalises a tie mask over every edge (benchmarks/train.py). amax is faster without.
+        out = msg.max(dim=2).values if msg.requires_grad else msg.amax(dim=2)
         return out if valid is None else out.masked_fill(~valid[..., None], 0.0)
+
+    def aggregate_inference(self, centre: torch.Tensor, neigh: torch.Tensor, invalid: torch.Tensor | None,
+                            blocked: torch.Tensor | None) -> torch.Tensor:
+        """`aggregate` without autograd, in fewer passes over the (B, P, P, H) edge tensor.
+
+        invalid: (B, P, 1) padded parts, or None; blocked: (B, P, P, 1) float, -inf on the edges that
+        carry no message (`~edge_mask`) and 0 elsewhere, or None. In-place ReLU and mask (an add of
+        -inf: a broadcast masked_fill_ is 5x slower), and lin2's bias added after the max:
+        max_j (m_j + b) = max_j m_j + b exactly, as float rounding is monotonic.
+        """
+        B, P, H = centre.shape
+        edge = (centre[:, :, None, :] + neigh[:, None, :, :]).relu_()  # (B, P_i, P_j, H)
+        msg = (edge.view(-1, H) @ self.lin2.weight.T).view(B, P, P, -1)  # (B, P_i, P_j, out)
+        if blocked is not None:
+            msg.add_(blocked)
+        out = msg.amax(dim=2).add_(self.lin2.bias)
+        return out if invalid is None else out.masked_fill_(invalid, 0.0)
 
     def split_weights(self, widths: tuple[int, ...]) -> list[torch.Tensor]:
         """lin1 as per-node weights: for each input block of the given widths, (width, 2H) mapping it
@@ -220,6 +259,9 @@ class Condition:
     all_valid: bool = False  # no padding: masking can be skipped
     graph: str = "official"
     edges: torch.Tensor | None = None
+    # Derived tensors of the no-grad score (masks, and the time terms of the last t seen); never
+    # copied by `subset` / `repeat`, which build a fresh Condition.
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def subset(self, rows: torch.Tensor, max_parts: int) -> "Condition":
         """Shapes `rows` only, cut to their first max_parts slots (padding beyond them dropped)."""
@@ -262,7 +304,7 @@ class ScoreNet(nn.Module):
         B, P, N, _ = part_pcs.shape
         part_pcs = encoder_subset(part_pcs, self.config.encoder_points)
         feats = part_pcs.new_zeros(B, P, self.config.feat_len)
-        feats[valid] = self.part_encoder(part_pcs[valid])
+        feats[valid] = self.part_encoder(part_pcs[valid]).to(feats.dtype)  # autocast may give bf16
         return feats
 
     def condition(self, part_pcs: torch.Tensor, instance: torch.Tensor, valid: torch.Tensor) -> Condition:
@@ -289,6 +331,13 @@ class ScoreNet(nn.Module):
     # -- score ---------------------------------------------------------------------------------
     def score(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
         """poses: (B, P, 6), t: (B,) -> score (B, P, 6); zero on padded parts."""
+        if not torch.is_grad_enabled():
+            return self._score_inference(poses, t, cond)
+        return self.score_autograd(poses, t, cond)
+
+    def score_autograd(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
+        """`score` for training: plain out-of-place ops (also the pre-issue-14 inference path, which
+        benchmarks/sampler.py times as "before")."""
         temb = self.time_embed(t)
         temb = temb * torch.sigmoid(temb)  # swish
         h = self.pose_encoder(poses)  # (B, P, F)
@@ -305,6 +354,57 @@ class ScoreNet(nn.Module):
                 h = torch.relu(h)
         std = self.sde.marginal_std(t)
         return h / (std[:, None, None] + 1e-7)
+
+    def time_terms(self, t: torch.Tensor, cond: Condition) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """t: (B,) -> (per layer the time embedding's (B, 1, 2H) node terms, (B, 1, 1) sigma_t + 1e-7).
+
+        Without autograd they are kept on `cond` for the last t asked: a sampler asks C + 1 times at
+        each time of its grid and C_F + 1 times at the last, so most updates reuse them.
+        """
+        cache = None if torch.is_grad_enabled() else cond.cache
+        if cache is not None and "t" in cache:
+            last = cache["t"]
+            if last.shape == t.shape and last.dtype == t.dtype and torch.equal(last, t):
+                return cache["t_terms"], cache["t_scale"]
+        temb = self.time_embed(t)
+        temb = temb * torch.sigmoid(temb)  # swish
+        # The time embedding is shared by a shape's parts: its terms for every layer in one matmul.
+        t_terms = [c[:, None, :] for c in (temb @ cond.time_weight).chunk(len(self.convs), dim=-1)]
+        scale = self.sde.marginal_std(t)[:, None, None] + 1e-7
+        if cache is not None:
+            cache.update(t=t.clone(), t_terms=t_terms, t_scale=scale)
+        return t_terms, scale
+
+    def _score_inference(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
+        """`score` without autograd: the same function in fewer, partly in-place ops (issue 14).
+
+        The pose encoder is linear and feeds the first layer's node terms only, so the two are one
+        (6, 2H) map: poses @ (W_pose^T W_h) + b_pose W_h, 40x fewer FLOPs than encoding to F first.
+        """
+        B, P, _ = poses.shape
+        cache = cond.cache
+        if "blocked" not in cache:
+            cache["invalid"] = None if cond.all_valid else ~cond.valid[..., None]  # (B, P, 1)
+            blocked = None
+            if cond.edges is not None:  # (B, P, P, 1): -inf where no message, 0 elsewhere
+                blocked = torch.zeros(cond.edges.shape + (1,), dtype=poses.dtype, device=poses.device)
+                blocked.masked_fill_(~cond.edges[..., None], float("-inf"))
+            cache["blocked"] = blocked
+            w_h = cond.layer_weights[0]  # (F, 2H)
+            cache["pose_weight"] = self.pose_encoder.weight.T @ w_h  # (6, 2H)
+            cache["static0"] = cond.cond_terms[0] + self.pose_encoder.bias @ w_h  # (B, P, 2H)
+        invalid, blocked = cache["invalid"], cache["blocked"]
+        t_terms, scale = self.time_terms(t, cond)
+        # Node terms: a plain matmul and in-place adds (addmm with a (B * P, 2H) addend is slower).
+        terms = (poses.reshape(B * P, -1) @ cache["pose_weight"]).view(B, P, -1).add_(cache["static0"])
+        for k, conv in enumerate(self.convs):
+            if k:
+                terms = (h @ cond.layer_weights[k]).view(B, P, -1).add_(cond.cond_terms[k])
+            centre, neigh = terms.add_(t_terms[k]).chunk(2, dim=-1)  # (B, P, H) each
+            out = conv.aggregate_inference(centre, neigh, invalid, blocked)  # (B, P, out)
+            if k < len(self.convs) - 1:
+                h = out.relu_().flatten(0, 1)  # (B * P, F)
+        return out / scale
 
     def score_reference(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
         """The same function computed per edge, the way the official implementation does."""

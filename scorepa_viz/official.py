@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 
+from .atomic import atomic_path, check_output_path
 from .model import ModelConfig, ScoreNet
 from .sde import VESDE
 
@@ -150,6 +151,14 @@ def import_official(path: str | os.PathLike, category: str, sde: VESDE = VESDE()
     return model, meta
 
 
+def _verify_export(entries: int):
+    """A check that the written file loads weights-only with every entry (before it replaces anything)."""
+    def verify(tmp: Path) -> None:
+        if len(torch.load(tmp, map_location="cpu", weights_only=True, mmap=True)) != entries:
+            raise OfficialExportError(f"{tmp.name}: the written state dict does not read back whole")
+    return verify
+
+
 def export_official(model: torch.nn.Module, path: str | os.PathLike) -> dict:
     """Write model as a state dict the official Network loads (`load_state_dict(torch.load(path))`).
 
@@ -175,9 +184,7 @@ def export_official(model: torch.nn.Module, path: str | os.PathLike) -> dict:
         if our not in shared:
             shared[our] = sd[our].detach().cpu().clone().contiguous()
         out[off] = shared[our]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    torch.save(out, tmp)
-    os.replace(tmp, path)
+    path = check_output_path(path)
+    with atomic_path(path, verify=_verify_export(len(out))) as tmp:
+        torch.save(out, tmp)
     return {"feat_len": c.feat_len, "sigma": model.sde.sigma}

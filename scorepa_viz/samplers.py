@@ -25,43 +25,50 @@ NOISE_NORMS: tuple[str, ...] = ("official", "drawn")
 
 
 @dataclass(frozen=True)
-class SamplerConfig:
-    """Sampler knobs; defaults are the paper's (§3.4, appendix)."""
+class Knob:
+    """One sampler setting's label and valid values: [lo, hi] for numbers, `choices` for names.
 
-    sampler: str = "fpc"
-    steps: int = 250  # N
-    corrector_steps: int = 1  # C
-    final_corrector_steps: int = 50  # C_F (FPC only)
-    decay: float = 1.0  # d: final-stage noise scale (1 - i / C_F) ** d; 0 means no decay
-    snr: float = 0.2  # r, the paper's (0.12 for lamp); default_snr(category) gives the tuned value
-    t0: float = 1.0
-    eps: float = 1e-3
-    # The noise norm in the Langevin step size: "official" is sqrt(D x real parts), the expected norm,
-    # as the official sampler computes it; "drawn" is the norm of the noise actually drawn (Song et al.).
-    noise_norm: str = "official"
+    SamplerConfig checks its fields against these; the viewer builds its controls from them and
+    clamps typed-in numbers to them.
+    """
 
-    def __post_init__(self):
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"unknown sampler {self.sampler!r}; choose one of {', '.join(SAMPLERS)}")
-        if self.steps < 2:
-            raise ValueError(f"steps (N) must be >= 2, got {self.steps}")
-        if self.corrector_steps < 0 or self.final_corrector_steps < 0:
-            raise ValueError("corrector step counts must be >= 0")
-        if self.decay < 0:
-            raise ValueError(f"decay d must be >= 0, got {self.decay}")
-        if self.snr <= 0:
-            raise ValueError(f"snr r must be > 0, got {self.snr}")
-        if self.noise_norm not in NOISE_NORMS:
-            raise ValueError(f"unknown noise_norm {self.noise_norm!r}; choose one of {', '.join(NOISE_NORMS)}")
-        if not 0 < self.eps < self.t0:
-            raise ValueError(f"need 0 < eps < t0, got eps={self.eps}, t0={self.t0}")
+    label: str
+    lo: float = 0.0
+    hi: float = 0.0
+    integer: bool = False
+    step: float = 1.0  # the GUI's increment
+    choices: tuple[str, ...] = ()
 
-    def num_updates(self) -> int:
-        """How many Step records the sampler yields."""
-        N, C, CF = self.steps, self.corrector_steps, self.final_corrector_steps
-        return {"pc": N * (C + 1), "fpc": (N - 1) * (C + 1) + CF + 1,
-                "fpc-nodecay": (N - 1) * (C + 1) + CF + 1, "ode": N}[self.sampler]
+    def check(self, name: str, value) -> None:
+        """Raise ValueError (one line) unless `value` is valid."""
+        if self.choices:
+            if value not in self.choices:
+                raise ValueError(f"unknown {name} {value!r}; choose one of {', '.join(self.choices)}")
+        elif not self.lo <= value <= self.hi or (self.integer and value != int(value)):
+            kind = "an integer" if self.integer else "a number"
+            raise ValueError(f"{name} ({self.label}) must be {kind} in [{self.lo:g}, {self.hi:g}], got {value}")
 
+    def clamp(self, value: float) -> tuple[float, bool]:
+        """(value inside [lo, hi] (rounded for integers), whether it had to change)."""
+        v = float(value)
+        fixed = min(max(v, self.lo), self.hi)
+        if self.integer:
+            fixed = int(round(fixed))
+        return fixed, fixed != v
+
+
+# Every SamplerConfig field's valid values, keyed by field name (a test checks the keys match).
+SAMPLER_KNOBS: dict[str, Knob] = {
+    "sampler": Knob("Sampler", choices=SAMPLERS),
+    "steps": Knob("N steps", 2, 2000, True),
+    "corrector_steps": Knob("C correctors", 0, 10, True),
+    "final_corrector_steps": Knob("C_F final correctors", 0, 500, True),
+    "decay": Knob("d decay", 0.0, 10.0, step=0.1),
+    "snr": Knob("r snr", 0.01, 2.0, step=0.01),
+    "t0": Knob("t0 start time", 0.01, 1.0, step=0.01),
+    "eps": Knob("eps end time", 1e-6, 0.5, step=1e-4),
+    "noise_norm": Knob("Noise norm", choices=NOISE_NORMS),
+}
 
 PAPER_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.12}
 # r for the shipped checkpoints, picked on 24 generated validation shapes per category (not the
@@ -69,9 +76,45 @@ PAPER_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.12}
 TUNED_SNR = {"chair": 0.26, "table": 0.26, "lamp": 0.2}
 
 
-def default_snr(category: str) -> float:
-    """The signal-to-noise ratio r the viewer and the evaluation start from, per category (TUNED_SNR)."""
-    return TUNED_SNR.get(category.lower(), 0.2)
+@dataclass(frozen=True)
+class SamplerConfig:
+    """Sampler knobs; defaults are the paper's (§3.4, appendix). Valid values: SAMPLER_KNOBS.
+
+    The one per-category setting is r: `SamplerConfig.for_category(category)` gives it.
+    """
+
+    sampler: str = "fpc"
+    steps: int = 250  # N
+    corrector_steps: int = 1  # C
+    final_corrector_steps: int = 50  # C_F (FPC only)
+    decay: float = 1.0  # d: final-stage noise scale (1 - i / C_F) ** d; 0 means no decay
+    snr: float = 0.2  # r: the paper's for chair and table; for_category gives each category's
+    t0: float = 1.0
+    eps: float = 1e-3
+    # The noise norm in the Langevin step size: "official" is sqrt(D x real parts), the expected norm,
+    # as the official sampler computes it; "drawn" is the norm of the noise actually drawn (Song et al.).
+    noise_norm: str = "official"
+
+    def __post_init__(self):
+        for name, knob in SAMPLER_KNOBS.items():
+            knob.check(name, getattr(self, name))
+        if not self.eps < self.t0:
+            raise ValueError(f"need 0 < eps < t0, got eps={self.eps}, t0={self.t0}")
+
+    @classmethod
+    def for_category(cls, category: str, tuned: bool = True, **overrides) -> "SamplerConfig":
+        """The defaults for `category`: the paper's knobs with r tuned for our checkpoints (TUNED_SNR),
+        or the paper's r (PAPER_SNR) when `tuned` is False; `overrides` replace any field."""
+        table = TUNED_SNR if tuned else PAPER_SNR
+        if category not in table:
+            raise ValueError(f"unknown category {category!r}; choose one of {', '.join(table)}")
+        return cls(**{"snr": table[category], **overrides})
+
+    def num_updates(self) -> int:
+        """How many Step records the sampler yields."""
+        N, C, CF = self.steps, self.corrector_steps, self.final_corrector_steps
+        return {"pc": N * (C + 1), "fpc": (N - 1) * (C + 1) + CF + 1,
+                "fpc-nodecay": (N - 1) * (C + 1) + CF + 1, "ode": N}[self.sampler]
 
 
 @dataclass(frozen=True)
@@ -87,50 +130,115 @@ class Step:
     x_mean: torch.Tensor
 
 
+class ShapeNoise:
+    """Noise for shapes batched together, each shape drawing from its own generator.
+
+    Shape s owns `rows[s]` consecutive batch rows and its first `parts[s]` part slots; its noise is
+    torch.randn((rows[s], parts[s], D), generator=generators[s]) and padding gets zeros, so a shape
+    draws exactly what it draws when sampled alone with that generator, whatever it is batched with.
+    Pass it wherever a sampler takes `generator`.
+    """
+
+    def __init__(self, generators: list[torch.Generator], rows: list[int], parts: list[int]):
+        if not len(generators) == len(rows) == len(parts):
+            raise ValueError("need one generator, row count and part count per shape")
+        self.generators, self.rows, self.parts = list(generators), list(rows), list(parts)
+
+    def randn(self, shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+        """(B, P, D) noise, B = sum(rows), P >= max(parts)."""
+        B, P, D = shape
+        if B != sum(self.rows) or P < max(self.parts, default=0):
+            raise ValueError(f"noise of shape {tuple(shape)} does not fit rows {self.rows}, parts {self.parts}")
+        out = torch.zeros(shape, dtype=dtype)
+        start = 0
+        for gen, r, n in zip(self.generators, self.rows, self.parts):
+            out[start : start + r, :n] = torch.randn((r, n, D), generator=gen, dtype=dtype)
+            start += r
+        return out
+
+
+Noise = torch.Generator | ShapeNoise | None
+
+
+def randn(shape: tuple[int, ...], generator: Noise, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Standard normal noise of `shape` from a torch.Generator (None: the global one) or a ShapeNoise."""
+    if isinstance(generator, ShapeNoise):
+        return generator.randn(tuple(shape), dtype)
+    return torch.randn(shape, generator=generator, dtype=dtype)
+
+
 def time_grid(t0: float, eps: float, n: int) -> torch.Tensor:
     """The N sampling times from t0 down to eps (float64 for exact steps)."""
     return torch.linspace(t0, eps, n, dtype=torch.float64)
 
 
-def _per_shape_norm(v: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """||v|| over the real parts of each shape: (B, P, D), (B, P) -> (B, 1, 1)."""
-    sq = (v * v * valid[..., None]).sum(dim=(1, 2))
-    return sq.sqrt()[:, None, None]
+def _per_shape_norm(v: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
+    """||v|| over the real parts of each shape: (B, P, D), mask (B, P) or (B, P, 1) | None -> (B, 1, 1)."""
+    sq = v * v
+    if valid is not None:
+        sq = sq * (valid[..., None] if valid.dim() == 2 else valid)
+    return sq.sum(dim=(1, 2)).sqrt()[:, None, None]
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What a sampling run computes once instead of at every update (issue 14).
+
+    mask: (B, P, 1) float valid mask, None when every part is real (multiplying by 1 is exact, so
+    skipping it changes nothing); z_norm: sqrt(D x real parts) per shape (B, 1, 1), the "official"
+    noise norm.
+    """
+
+    mask: torch.Tensor | None
+    z_norm: torch.Tensor
+
+    @staticmethod
+    def of(x: torch.Tensor, valid: torch.Tensor) -> "_Run":
+        valid = valid.bool()
+        mask = None if bool(valid.all()) else valid[..., None].to(x.dtype)
+        z_norm = (valid.sum(1).to(x.dtype) * x.shape[-1]).sqrt()[:, None, None]
+        return _Run(mask, z_norm)
+
+    def masked(self, v: torch.Tensor) -> torch.Tensor:
+        return v if self.mask is None else v * self.mask
 
 
 def langevin_update(score_fn: ScoreFn, x: torch.Tensor, t: torch.Tensor, valid: torch.Tensor,
-                    snr: float, noise_scale: float, generator: torch.Generator | None,
-                    noise_norm: str = "official"):
+                    snr: float, noise_scale: float, generator: Noise,
+                    noise_norm: str = "official", run: _Run | None = None):
     """One Langevin corrector step; eps = 2 (r ||z|| / ||g||)^2. Returns (x, x_mean).
 
     ||z||: sqrt(D x real parts) per shape for noise_norm "official", the drawn noise's norm for "drawn".
+    `run`: the run's precomputed masks (computed here when None).
     """
+    run = _Run.of(x, valid) if run is None else run
     g = score_fn(x, t)
-    z = torch.randn(x.shape, generator=generator, dtype=x.dtype) * valid[..., None]
-    if noise_norm == "official":
-        z_norm = (valid.sum(1).to(x.dtype) * x.shape[-1]).sqrt()[:, None, None]
-    else:
-        z_norm = _per_shape_norm(z, valid)
-    step = 2 * (snr * z_norm / _per_shape_norm(g, valid).clamp_min(1e-12)) ** 2
-    x_mean = x + step * g * valid[..., None]
-    return x_mean + torch.sqrt(2 * step * noise_scale) * z, x_mean
+    z = run.masked(randn(x.shape, generator, x.dtype))
+    z_norm = run.z_norm if noise_norm == "official" else _per_shape_norm(z, run.mask)
+    step = 2 * (snr * z_norm / _per_shape_norm(g, run.mask).clamp_min(1e-12)) ** 2
+    x_mean = x + run.masked(step * g)
+    # 2 * step * noise_scale as one product: doubling is exact, so this is the same float.
+    return x_mean + torch.sqrt(step * (2 * noise_scale)) * z, x_mean
 
 
 def euler_maruyama_update(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, t: torch.Tensor, dt: float,
-                          valid: torch.Tensor, generator: torch.Generator | None, noise: bool = True):
+                          valid: torch.Tensor, generator: Noise, noise: bool = True, run: _Run | None = None):
     """Reverse-time Euler-Maruyama predictor from t to t - dt. Returns (x, x_mean)."""
+    run = _Run.of(x, valid) if run is None else run
     g2 = sde.diffusion(t)[:, None, None] ** 2
-    x_mean = x + g2 * score_fn(x, t) * dt * valid[..., None]
+    x_mean = x + run.masked(g2 * score_fn(x, t) * dt)
     if not noise:
         return x_mean, x_mean
-    z = torch.randn(x.shape, generator=generator, dtype=x.dtype) * valid[..., None]
+    z = run.masked(randn(x.shape, generator, x.dtype))
     return x_mean + torch.sqrt(g2 * dt) * z, x_mean
 
 
-def ode_update(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, t: torch.Tensor, dt: float, valid: torch.Tensor):
+def ode_update(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, t: torch.Tensor, dt: float, valid: torch.Tensor,
+               run: _Run | None = None):
     """Probability-flow ODE Euler step: dx = -1/2 g^2 score dt (deterministic). Returns (x, x)."""
+    run = _Run.of(x, valid) if run is None else run
     g2 = sde.diffusion(t)[:, None, None] ** 2
-    x = x + 0.5 * g2 * score_fn(x, t) * dt * valid[..., None]
+    x = x + run.masked(0.5 * g2 * score_fn(x, t) * dt)
     return x, x
 
 
@@ -138,78 +246,84 @@ def _batch_t(t: float, x: torch.Tensor) -> torch.Tensor:
     return torch.full((x.shape[0],), float(t), dtype=x.dtype)
 
 
-def _step(index, phase, k, t, sde, x, x_mean) -> Step:
-    sigma = float(sde.marginal_std(torch.tensor(float(t), dtype=torch.float64)))
-    return Step(index, phase, k, float(t), sigma, x, x_mean)
+def _sigma(sde: VESDE, t: float) -> float:
+    """sigma_t of a Step record, in float64 (once per time of the grid, not per update)."""
+    return float(sde.marginal_std(torch.tensor(float(t), dtype=torch.float64)))
 
 
 def _pc_loop(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor, ts: list[float], dt: float,
-             config: SamplerConfig, generator: torch.Generator | None) -> Iterator[Step]:
+             config: SamplerConfig, generator: Noise, run: _Run) -> Iterator[Step]:
     """C correctors then one predictor at each time of ts; shared by PC and FPC's first stage."""
     index = 0
     for k, t in enumerate(ts):
         tb = _batch_t(t, x)
+        sigma = _sigma(sde, t)
         for _ in range(config.corrector_steps):
-            x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, 1.0, generator, config.noise_norm)
-            yield _step(index, "corrector", k, t, sde, x, x_mean)
+            x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, 1.0, generator, config.noise_norm, run)
+            yield Step(index, "corrector", k, float(t), sigma, x, x_mean)
             index += 1
-        x, x_mean = euler_maruyama_update(score_fn, sde, x, tb, dt, valid, generator)
-        yield _step(index, "predictor", k, t, sde, x, x_mean)
+        x, x_mean = euler_maruyama_update(score_fn, sde, x, tb, dt, valid, generator, run=run)
+        yield Step(index, "predictor", k, float(t), sigma, x, x_mean)
         index += 1
 
 
 def pc_sampler(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor, config: SamplerConfig,
-               generator: torch.Generator | None = None) -> Iterator[Step]:
+               generator: Noise = None) -> Iterator[Step]:
     """Predictor-Corrector sampling (Song et al. 2021, Alg. PC): C Langevin + one Euler-Maruyama per step."""
     ts = time_grid(config.t0, config.eps, config.steps)
-    yield from _pc_loop(score_fn, sde, x, valid.bool(), ts.tolist(), float(ts[0] - ts[1]), config, generator)
+    valid = valid.bool()
+    yield from _pc_loop(score_fn, sde, x, valid, ts.tolist(), float(ts[0] - ts[1]), config, generator,
+                        _Run.of(x, valid))
 
 
 def fpc_sampler(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor, config: SamplerConfig,
-                generator: torch.Generator | None = None) -> Iterator[Step]:
+                generator: Noise = None) -> Iterator[Step]:
     """Fast Predictor-Corrector (Score-PA Alg. 2): PC for N-1 steps, C_F decaying correctors, one noise-free predictor."""
     ts = time_grid(config.t0, config.eps, config.steps)
     dt = float(ts[0] - ts[1])
     valid = valid.bool()
+    run = _Run.of(x, valid)
     index = 0
-    for rec in _pc_loop(score_fn, sde, x, valid, ts[:-1].tolist(), dt, config, generator):
+    for rec in _pc_loop(score_fn, sde, x, valid, ts[:-1].tolist(), dt, config, generator, run):
         x = rec.x
         index = rec.index + 1
         yield rec
     t = float(ts[-1])
     tb = _batch_t(t, x)
+    sigma = _sigma(sde, t)
     k = config.steps - 1
     decay = config.decay if config.sampler != "fpc-nodecay" else 0.0
     cf = config.final_corrector_steps
     for i in range(cf):
         x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, (1 - i / cf) ** decay, generator,
-                                    config.noise_norm)
-        yield _step(index, "final-corrector", k, t, sde, x, x_mean)
+                                    config.noise_norm, run)
+        yield Step(index, "final-corrector", k, t, sigma, x, x_mean)
         index += 1
-    x, x_mean = euler_maruyama_update(score_fn, sde, x, tb, dt, valid, generator, noise=False)
-    yield _step(index, "final-predictor", k, t, sde, x, x_mean)
+    x, x_mean = euler_maruyama_update(score_fn, sde, x, tb, dt, valid, generator, noise=False, run=run)
+    yield Step(index, "final-predictor", k, t, sigma, x, x_mean)
 
 
 def ode_sampler(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor, config: SamplerConfig,
-                generator: torch.Generator | None = None) -> Iterator[Step]:
+                generator: Noise = None) -> Iterator[Step]:
     """Probability-flow ODE (Song et al. 2021 §4.3), Euler steps; all diversity comes from x_T alone."""
     ts = time_grid(config.t0, config.eps, config.steps)
     dt = float(ts[0] - ts[1])
     valid = valid.bool()
+    run = _Run.of(x, valid)
     for k, t in enumerate(ts.tolist()):
-        x, x_mean = ode_update(score_fn, sde, x, _batch_t(t, x), dt, valid)
-        yield _step(k, "ode", k, t, sde, x, x_mean)
+        x, x_mean = ode_update(score_fn, sde, x, _batch_t(t, x), dt, valid, run)
+        yield Step(k, "ode", k, float(t), _sigma(sde, t), x, x_mean)
 
 
 def sample_steps(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor, config: SamplerConfig,
-                 generator: torch.Generator | None = None) -> Iterator[Step]:
+                 generator: Noise = None) -> Iterator[Step]:
     """Dispatch on config.sampler: 'fpc', 'fpc-nodecay', 'pc' or 'ode'."""
     fn = {"fpc": fpc_sampler, "fpc-nodecay": fpc_sampler, "pc": pc_sampler, "ode": ode_sampler}[config.sampler]
     return fn(score_fn, sde, x, valid, config, generator)
 
 
 def sample_final(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor, config: SamplerConfig,
-                 generator: torch.Generator | None = None) -> torch.Tensor:
+                 generator: Noise = None) -> torch.Tensor:
     """Run a sampler to the end keeping no per-step records; returns the noise-free poses (B, P, 6)."""
     last = None
     for last in sample_steps(score_fn, sde, x, valid, config, generator):
@@ -217,7 +331,11 @@ def sample_final(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Te
     return last.x_mean
 
 
-def initial_state(sde: VESDE, valid: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+def initial_state(sde: VESDE, valid: torch.Tensor, generator: Noise = None) -> torch.Tensor:
     """x_T ~ N(0, sigma_1^2 I) on the real parts, zeros on padding: (B, P) -> (B, P, 6)."""
     B, P = valid.shape
-    return sde.prior_sampling((B, P, 6), generator) * valid[..., None]
+    if isinstance(generator, ShapeNoise):
+        x = generator.randn((B, P, 6), torch.float32) * sde.prior_std()  # as sde.prior_sampling draws it
+    else:
+        x = sde.prior_sampling((B, P, 6), generator)
+    return x * valid[..., None]

@@ -21,8 +21,9 @@ from torch import nn
 from tqdm import tqdm
 
 from .assemble import assemble
+from .atomic import OutputError, atomic_path, check_output_path, write_text
 from .baselines import BGlobal, BGlobalConfig, bglobal_loss
-from .checkpoint import save_checkpoint
+from .checkpoint import load_checkpoint, save_checkpoint
 from .data.dataset import Batch, collate
 from .data.generate import generate_records
 from .data.h5format import ShapeFile
@@ -31,12 +32,13 @@ from .geometry import pose6_to_pose7
 from .loss import dsm_loss
 from .metrics import MetricTotals, assembly_metrics
 from .model import ModelConfig, ScoreNet
-from .samplers import SamplerConfig, default_snr
+from .constants import CPU_NET
+from .samplers import SamplerConfig
 from .sde import VESDE
 
-# The CPU recipe: a narrower PointNet on 128 points per part; the paper's sizes are ModelConfig().
-CPU_MODEL = ModelConfig(feat_len=128, pointnet_channels=(64, 128, 256), encoder_points=128)
-CPU_BGLOBAL = BGlobalConfig(feat_len=128, pointnet_channels=(64, 128, 256), encoder_points=128)
+# The CPU recipe (constants.CPU_NET); the paper's sizes are ModelConfig().
+CPU_MODEL = ModelConfig(**CPU_NET)
+CPU_BGLOBAL = BGlobalConfig(**CPU_NET)
 VAL_SEED = 777  # validation shapes are generated in memory from their own seed
 
 
@@ -86,6 +88,9 @@ class TrainConfig:
     val_samples: int = 2
     save_every: int = 250
     resume: bool = False
+    # Start from the weights of a checkpoint (e.g. checkpoints/chair.safetensors) with a fresh optimiser
+    # and schedule: how a later session trains a shipped model further once its run directory is gone.
+    init: str | None = None
     overwrite: bool = False  # start over in an --out that already holds a run (its files are replaced)
     threads: int | None = None
     score_net: ModelConfig = CPU_MODEL
@@ -97,6 +102,11 @@ class TrainConfig:
     # uniform t almost never trains the small-sigma regime that places parts exactly (loss.sample_times).
     # 0 is the paper's t ~ U(eps, 1).
     log_std_frac: float = 0.7
+    # Forward and backward under bfloat16 autocast ("bf16"): about 1.4x the steps per second on a CPU
+    # with AVX512-BF16 or AMX, at the same loss per step (benchmarks/train.py, README). Weights,
+    # optimiser and EMA stay float32; sampling runs in float32. "auto" picks bf16 where the CPU (or
+    # GPU) computes it natively, fp32 elsewhere (emulated bf16 is slower than fp32).
+    precision: Literal["auto", "fp32", "bf16"] = "auto"
 
     def validate(self) -> None:
         """Raise ValueError (one line, named as the CLI flag) for a setting out of range."""
@@ -108,10 +118,14 @@ class TrainConfig:
             raise ValueError(f"--log-std-frac must be in [0, 1], got {self.log_std_frac}")
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite contradict each other; pass one")
+        if self.init is not None and not Path(self.init).is_file():
+            raise ValueError(f"--init {self.init}: no such checkpoint file")
 
     def check_out_dir(self) -> None:
-        """Refuse to start over in a run directory that holds a run, unless --overwrite says so."""
+        """Refuse to start over in a run directory that holds a run, unless --overwrite says so; and
+        check that the directory can be written and has room, before any work."""
         out = self.out_dir()
+        check_output_path(out / "last.pt")
         held = [p.name for p in (out / "last.pt", out / "log.jsonl") if p.exists()]
         if held and not (self.resume or self.overwrite):
             raise ValueError(f"{out} already holds a training run ({', '.join(held)}); pass --resume to continue "
@@ -154,6 +168,25 @@ class _LossModule(nn.Module):
         return bglobal_loss(pred, batch.poses7, batch.part_pcs, batch.valid, batch.geo_part_ids)
 
 
+def native_bf16(device: torch.device) -> bool:
+    """Whether `device` computes bfloat16 matmuls natively (CPU: AVX512-BF16 or AMX flags)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line for line in f if line.startswith("flags")), "").split()
+    except OSError:
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
+def autocast_dtype(cfg: "TrainConfig", device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of training's forward and backward, or None for float32."""
+    if cfg.precision == "bf16" or (cfg.precision == "auto" and native_bf16(device)):
+        return torch.bfloat16
+    return None
+
+
 def lr_at(step: int, cfg: OptimConfig, total: int, time_frac: float = 0.0) -> float:
     """Linear warm-up then cosine decay to min_lr.
 
@@ -187,7 +220,7 @@ def validate(net: nn.Module, records: list[ShapeRecord], cfg: TrainConfig) -> di
     net.eval()
     totals = MetricTotals()
     gen = torch.Generator().manual_seed(cfg.seed)
-    sampler = SamplerConfig(snr=default_snr(cfg.category))  # N 250, C_F 50 are its defaults
+    sampler = SamplerConfig.for_category(cfg.category)
     for rec in records:
         batch = collate([rec])
         if isinstance(net, ScoreNet):
@@ -200,6 +233,16 @@ def validate(net: nn.Module, records: list[ShapeRecord], cfg: TrainConfig) -> di
     net.train(was_training)
     s = totals.summary()
     return {k: s[k] for k in ("scd", "pa", "ca")}
+
+
+def _init_weights(cfg: TrainConfig) -> nn.Module:
+    """The network of `cfg.init`, refused (one line) unless it is this run's category, kind and sizes."""
+    loaded = load_checkpoint(cfg.init, category=cfg.category, kind=cfg.model)
+    want = cfg.score_net if cfg.model == "score" else cfg.bglobal_net
+    if loaded.model.config != want:
+        raise ValueError(f"{cfg.init}: its network {loaded.model.config} is not this run's {want}; "
+                         "pass the same --score-net sizes")
+    return loaded.model
 
 
 def build_network(cfg: TrainConfig) -> nn.Module:
@@ -227,6 +270,9 @@ def train(cfg: TrainConfig) -> Path:
 
     net = build_network(cfg).to(device)
     ema = build_network(cfg).to(device)
+    if cfg.init and not (cfg.resume and (out / "last.pt").exists()):
+        net.load_state_dict(_init_weights(cfg).state_dict())
+        print(f"initialised from {cfg.init}")
     ema.load_state_dict(net.state_dict())
     ema.eval()
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
@@ -236,10 +282,13 @@ def train(cfg: TrainConfig) -> Path:
         # weights_only=True: the resume state is tensors and numbers only, loaded without unpickling code.
         try:
             state = torch.load(last, map_location=device, weights_only=True)
+            _check_same_run(state, cfg, net)
             net.load_state_dict(state["net"])
             ema.load_state_dict(state["ema"])
             opt.load_state_dict(state["opt"])
             step, elapsed = int(state["step"]), float(state["elapsed"])
+        except ForeignRunError as e:
+            raise ValueError(f"{last}: can't resume from it: {e}") from None
         except (RuntimeError, KeyError, TypeError, ValueError, EOFError, OSError, pickle.UnpicklingError) as e:
             first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             raise ValueError(f"{last}: can't resume from it (corrupt, or a run of another model: {first[:200]})") from None
@@ -255,6 +304,7 @@ def train(cfg: TrainConfig) -> Path:
     n_points = cfg.score_net.encoder_points if cfg.model == "score" else cfg.bglobal_net.encoder_points
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.model} {cfg.category}", disable=rank != 0)
     t_start = time.time() - elapsed
+    amp = autocast_dtype(cfg, device)
     val_metrics: dict = {}
     stop = False
     while step < cfg.steps and not stop:
@@ -268,7 +318,8 @@ def train(cfg: TrainConfig) -> Path:
         lr = lr_at(step, cfg.optim, cfg.steps, time_frac)
         for g in opt.param_groups:
             g["lr"] = lr
-        loss = loss_module(batch, gen)
+        with torch.autocast(device.type, dtype=amp or torch.bfloat16, enabled=amp is not None):
+            loss = loss_module(batch, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         gnorm = nn.utils.clip_grad_norm_(net.parameters(), cfg.optim.grad_clip)
@@ -293,12 +344,10 @@ def train(cfg: TrainConfig) -> Path:
                 val_metrics = validate(ema, val_records, cfg)
                 rec["val"] = val_metrics
                 tqdm.write(f"step {step}: val {val_metrics}")
-            with open(log_path, "a") as f:
-                f.write(json.dumps(rec) + "\n")
+            _append_log(log_path, rec)
             if step % cfg.save_every == 0 or step == cfg.steps or stop or paused:
-                torch.save({"net": net.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
-                            "step": step, "elapsed": elapsed}, out / "last.pt.partial")
-                os.replace(out / "last.pt.partial", last)
+                _save_state(last, {"net": net.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
+                                   "step": step, "elapsed": elapsed, "run": _run_identity(cfg)})
         if paused:
             bar.close()
             print(f"paused at step {step}; continue with --resume")
@@ -324,13 +373,72 @@ def train(cfg: TrainConfig) -> Path:
 
 
 def _cut_log(path: Path, step: int) -> None:
-    """Drop the log lines of steps after `step` (a run killed after its last save logged them)."""
+    """Drop the log lines of steps after `step` (a run killed after its last save logged them), and a
+    last line cut short by the kill; rewritten atomically."""
     if not path.exists():
         return
-    keep = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line).get("step", 0) <= step]
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text("".join(line + "\n" for line in keep))
-    os.replace(tmp, path)
+    keep = []
+    for line in path.read_text(errors="replace").splitlines():
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line half-written when the run was killed
+        if isinstance(entry, dict) and entry.get("step", 0) <= step:
+            keep.append(line)
+    write_text(path, "".join(line + "\n" for line in keep))
+
+
+def _append_log(path: Path, rec: dict) -> None:
+    """One JSON line per step; a full disk is a one-line error, not a traceback."""
+    try:
+        with open(path, "a") as f:
+            f.write(json.dumps(rec) + "\n")
+    except OSError as e:
+        raise OutputError(f"{path}: can't append to the training log ({e.strerror or e})") from None
+
+
+def _run_identity(cfg: TrainConfig) -> dict:
+    """What a resume state must match: the category, the model and its sizes."""
+    net = cfg.score_net if cfg.model == "score" else cfg.bglobal_net
+    return {"category": cfg.category, "model": cfg.model, "net": _jsonable(asdict(net))}
+
+
+class ForeignRunError(ValueError):
+    """A resume state that belongs to another run (another category, model or network size)."""
+
+
+def _check_same_run(state, cfg: TrainConfig, net: nn.Module) -> None:
+    """Refuse a resume state of another run: by its identity, then (older states carry none) by its weights."""
+    if not isinstance(state, dict) or not isinstance(state.get("net"), dict):
+        raise ValueError(f"it holds a {type(state).__name__}{' without network weights' if isinstance(state, dict) else ''}, "
+                         "not a training state")
+    run, want = state.get("run"), _run_identity(cfg)
+    for key in ("category", "model", "net") if isinstance(run, dict) else ():
+        got, need = run.get(key), want[key]
+        if got != need:
+            if key == "net":
+                diff = sorted(k for k in set(got or {}) | set(need) if (got or {}).get(k) != need.get(k))
+                got, need = {k: (got or {}).get(k) for k in diff}, {k: need.get(k) for k in diff}
+            raise ForeignRunError(f"it is a run with {key} {got!r}, this run has {need!r}; pass --overwrite to start over")
+    ours, theirs = net.state_dict(), state["net"]
+    missing, extra = sorted(set(ours) - set(theirs)), sorted(set(theirs) - set(ours))
+    wrong = [k for k in ours if k in theirs and getattr(theirs[k], "shape", None) != ours[k].shape]
+    if missing or extra or wrong:
+        what = (f"unexpected weight {extra[0]}" if extra else f"no weight {missing[0]}" if missing
+                else f"weight {wrong[0]} of shape {list(theirs[wrong[0]].shape)}, not {list(ours[wrong[0]].shape)}")
+        raise ForeignRunError(f"its network is not this run's {type(net).__name__} ({what}); pass --overwrite to start over")
+
+
+def _save_state(path: Path, state: dict) -> None:
+    """Write the resume state atomically; it is re-opened (memory-mapped) and its step checked before
+    it replaces the previous one, so a failed or interrupted save keeps the last good state."""
+    def verify(tmp: Path) -> None:
+        back = torch.load(tmp, map_location="cpu", weights_only=True, mmap=True)
+        if back.get("step") != state["step"]:
+            raise OutputError(f"{path}: the saved state does not read back")
+
+    with atomic_path(path, verify=verify) as tmp:
+        torch.save(state, tmp)
 
 
 def _jsonable(x):

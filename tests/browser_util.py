@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from scorepa_viz.app.record import launch_chromium
+from scorepa_viz.app.headless import launch_chromium
 
 TIMEOUT_MS = 60_000  # software WebGL on two shared cores is slow to start
 

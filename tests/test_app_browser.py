@@ -67,14 +67,14 @@ def test_sample_in_the_browser_animates_and_typed_knobs_reach_the_server(browser
         session = viewer.wait_for_session()
         type_number(page, "N steps", "12")
         type_number(page, "C_F final correctors", "4")
-        wait_until(lambda: session.panels.gui_steps.value == 12 and session.panels.gui_final_corrector.value == 4)
+        wait_until(lambda: session.panels.gui_steps.value == 12 and session.panels.gui_final_corrector_steps.value == 4)
 
         page.get_by_role("button", name="Sample").click()
         page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
         assert session.recordings[0].n_updates == SamplerConfig(steps=12, final_corrector_steps=4).num_updates()
 
         early = screenshot_at(page, session, 1, tmp_path / "early.png")
-        final = screenshot_at(page, session, session.num_frames - 1, tmp_path / "final.png")
+        final = screenshot_at(page, session, session.frames - 1, tmp_path / "final.png")
         assert early.std() > 10 and final.std() > 10, "a blank page"
         assert np.abs(early - final).mean() > 0.5, "the scene did not change between the first and last update"
     finally:

@@ -18,10 +18,10 @@ import trimesh
 import viser
 
 from scorepa_viz.app import Resources, Session, run_viewer, start_viewer
-from scorepa_viz.app.scene import part_colors
 from scorepa_viz.data.process import ShapeRecord, compute_contact_points
 from scorepa_viz.model import ModelConfig, ScoreNet
-from scorepa_viz.samplers import SamplerConfig, default_snr
+from scorepa_viz.palette import part_colors
+from scorepa_viz.samplers import SamplerConfig
 
 
 # -- fixtures shared with test_app_browser.py --------------------------------------------------------
@@ -113,21 +113,21 @@ def click(button: viser.GuiButtonHandle) -> None:
 
 def small_run(session: Session, steps: int = 5, final: int = 3, k: int = 2) -> None:
     p = session.panels
-    p.gui_steps.value, p.gui_final_corrector.value, p.gui_k.value = steps, final, k
+    p.gui_steps.value, p.gui_final_corrector_steps.value, p.gui_k.value = steps, final, k
 
 
 # -- controls ---------------------------------------------------------------------------------------
 def test_controls_exist_with_the_paper_defaults(session):
     p = session.panels
     assert p.gui_sample.label == "Sample"
-    for handle in (p.gui_shape, p.gui_random, p.gui_reference, p.gui_sampler, p.gui_steps, p.gui_corrector,
-                   p.gui_final_corrector, p.gui_decay, p.gui_snr, p.gui_k, p.gui_seed, p.gui_speed, p.gui_stop,
+    for handle in (p.gui_shape, p.gui_random, p.gui_reference, p.gui_sampler, p.gui_steps, p.gui_corrector_steps,
+                   p.gui_final_corrector_steps, p.gui_decay, p.gui_snr, p.gui_k, p.gui_seed, p.gui_speed, p.gui_stop,
                    p.gui_regenerate, p.gui_timeline, p.gui_play, p.gui_loop, p.gui_compare, p.gui_traces, p.gui_arrows):
         assert handle is not None
     assert set(p.gui_sampler.options) == {"fpc", "pc", "fpc-nodecay", "ode"}
     paper = SamplerConfig()
-    assert p.sampler_config() == SamplerConfig(snr=default_snr("chair"))
-    assert (p.gui_steps.value, p.gui_corrector.value, p.gui_final_corrector.value, p.gui_decay.value) == (
+    assert p.sampler_config() == SamplerConfig.for_category("chair")
+    assert (p.gui_steps.value, p.gui_corrector_steps.value, p.gui_final_corrector_steps.value, p.gui_decay.value) == (
         paper.steps, paper.corrector_steps, paper.final_corrector_steps, paper.decay)
 
 
@@ -144,7 +144,7 @@ def test_sample_runs_to_completion_and_moves_the_parts(session):
     small_run(session)
     click(session.panels.gui_sample)
     assert session.wait(30) and session.state == "done"
-    part = session._lanes[0][0].parts[1]
+    part = session.stage.lanes[0][0].parts[1]
     end = part.position.copy()
     session.show_frame(0)  # the initial noise x_T
     start = part.position.copy()
@@ -161,7 +161,7 @@ def test_metrics_are_read_out_with_their_names(session):
         assert name in text
     scores = session.scores[0]
     assert scores.scd.shape == (3,) and scores.best == int(np.argmin(scores.scd))
-    assert "★ best" in session._lanes[0][scores.best].label.text
+    assert "★ best" in session.stage.lanes[0][scores.best].label.text
     assert session.panels.gui_scd_plot is not None and session.panels.gui_sigma_plot is not None
 
 
@@ -171,7 +171,7 @@ def test_knobs_reach_the_sampler(session):
     click(p.gui_sample)
     assert session.wait(30)
     assert session.recordings[0].n_updates == SamplerConfig(steps=7, final_corrector_steps=3).num_updates()
-    p.gui_sampler.value, p.gui_corrector.value = "pc", 2
+    p.gui_sampler.value, p.gui_corrector_steps.value = "pc", 2
     click(p.gui_sample)
     assert session.wait(30)
     rec = session.recordings[0]
@@ -241,7 +241,7 @@ def test_compare_runs_pc_and_fpc_from_the_same_noise(session):
     pc, fpc = session.recordings
     assert (pc.config.sampler, fpc.config.sampler) == ("pc", "fpc")
     assert torch.equal(pc.x[0], fpc.x[0])
-    assert len(session._lanes) == 2 and len(session.scores) == 2
+    assert len(session.stage.lanes) == 2 and len(session.scores) == 2
 
 
 def test_bglobal_answer_is_drawn_beside_the_samples_with_its_metrics(server):
@@ -252,7 +252,7 @@ def test_bglobal_answer_is_drawn_beside_the_samples_with_its_metrics(server):
         bglobal = BGlobal(BGlobalConfig(feat_len=16, pointnet_channels=(16, 32), encoder_points=32)).eval()
     s = Session(server, tiny_resources(bglobal=bglobal))
     try:
-        nodes = s._refs["bglobal"]
+        nodes = s.stage.refs["bglobal"]
         assert "B-Global" in nodes.label.text and "SCD" in nodes.label.text
         assert s.panels.gui_bglobal.visible
         small_run(s, k=3)
@@ -269,8 +269,8 @@ def test_switching_to_point_clouds_redraws_the_run(session):
     click(session.panels.gui_sample)
     session.wait(30)
     session.panels.gui_draw_as.value = "point clouds"
-    part = session._lanes[0][0].parts[0]
-    assert isinstance(part, viser.PointCloudHandle) and isinstance(session._refs["gt"].parts[0], viser.PointCloudHandle)
+    part = session.stage.lanes[0][0].parts[0]
+    assert isinstance(part, viser.PointCloudHandle) and isinstance(session.stage.refs["gt"].parts[0], viser.PointCloudHandle)
     np.testing.assert_allclose(part.position, session.recordings[0].pose7(session.frame)[0, 0, :3], atol=1e-5)
 
 
@@ -279,7 +279,7 @@ def test_score_arrows_and_traces_follow_the_frame(session):
     session.panels.gui_arrows.value = True
     click(session.panels.gui_sample)
     session.wait(30)
-    nodes = session._lanes[0][0]
+    nodes = session.stage.lanes[0][0]
     session.show_frame(4)
     assert nodes.arrows.visible and nodes.trace.visible
     np.testing.assert_allclose(nodes.arrows.points[:, 0], session.recordings[0].pose7(4)[0, :, :3], atol=1e-5)
@@ -293,7 +293,7 @@ def test_timeline_scrubbing_shows_the_recorded_frame(session):
     session.wait(30)
     session.panels.gui_timeline.value = 3
     pose7 = session.recordings[0].pose7(3)
-    part = session._lanes[0][1].parts[2]
+    part = session.stage.lanes[0][1].parts[2]
     np.testing.assert_allclose(part.position, pose7[1, 2, :3], atol=1e-5)
     np.testing.assert_allclose(np.abs(part.wxyz), np.abs(pose7[1, 2, 3:]), atol=1e-5)
     assert "step" in session.panels.gui_readout.content and "σ(t)" in session.panels.gui_readout.content
@@ -308,7 +308,7 @@ def test_play_advances_and_pause_stops(session):
     click(session.panels.gui_play)
     time.sleep(0.3)
     click(session.panels.gui_play)
-    assert session.frame > 0 and session._player is None
+    assert session.frame > 0 and not session.playing
     assert session.panels.gui_play.label == "Play"
 
 
@@ -316,10 +316,10 @@ def test_scene_nodes_are_reused_between_runs(session):
     small_run(session)
     click(session.panels.gui_sample)
     session.wait(30)
-    nodes = session._lanes[0][0].parts[0]
+    nodes = session.stage.lanes[0][0].parts[0]
     click(session.panels.gui_regenerate)
     session.wait(30)
-    assert session._lanes[0][0].parts[0] is nodes
+    assert session.stage.lanes[0][0].parts[0] is nodes
 
 
 def test_a_new_shape_cancels_the_run_and_clears_the_samples(session):
@@ -328,7 +328,7 @@ def test_a_new_shape_cancels_the_run_and_clears_the_samples(session):
     time.sleep(0.1)
     session.panels.gui_shape.value = 2
     assert not sampling_threads()
-    assert session.shape.index == 2 and session.recordings == [] and session._lanes == []
+    assert session.shape.index == 2 and session.recordings == [] and session.stage.lanes == []
 
 
 def test_out_of_range_typed_numbers_are_clamped_and_notified(session):

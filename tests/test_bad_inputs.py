@@ -1,54 +1,517 @@
-"""Bad inputs to the long-running commands: one line on stderr, exit 2, no traceback, nothing started."""
+"""Bad inputs and faults (issue 18): one line on stderr, exit 2 (130 / 143 for SIGINT / SIGTERM), no
+traceback, no temporary or partial file left, an existing output left as it was.
 
+The CLI runs as a real subprocess, so exit codes and stderr are what a user sees. The cases are
+independent, so they run a few at a time (the module fixture `ran`); each test then checks one.
+The disk-full and read-only cases mount small tmpfs file systems, which needs root: without it they
+fail, loudly, rather than pass untested.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import signal
+import socket
 import subprocess
 import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
 
+import h5py
+import numpy as np
 import pytest
+import torch
+
+from scorepa_viz.atomic import OutputError, atomic_path, atomic_paths, check_output_path, write_text
+from scorepa_viz.baselines import BGlobal, BGlobalConfig
+from scorepa_viz.checkpoint import save_checkpoint
+from scorepa_viz.data.generate import generate_records
+from scorepa_viz.data.h5format import ShapeFile, write_shapes
+from scorepa_viz.evaluate import check_outputs
+from scorepa_viz.model import ModelConfig, ScoreNet
+from scorepa_viz.official import official_config
+from scorepa_viz.train import TrainConfig, _run_identity
+
+TINY = ["--score-net.feat-len", "16", "--score-net.pointnet-channels", "8", "16", "--score-net.encoder-points", "32",
+        "--optim.batch-size", "4", "--optim.noise-levels", "2", "--optim.warmup-steps", "2",
+        "--val-shapes", "1", "--val-samples", "1", "--val-every", "1000", "--threads", "1"]
+TINY_NET = dict(feat_len=16, pointnet_channels=(8, 16), encoder_points=32)
+# A tqdm bar as it lands in a captured stderr ("generate chair/train:  40%|####  | 2/5 [00:01<00:01, 2.0it/s]"):
+# progress, not a message, so it is not counted as a line.
+PROGRESS = re.compile(r"[^\r\n]*?\d+%\|[^|\r\n]*\|[^\]\r\n]*\]")
 
 
-def cli(*args, timeout=120):
+def cli(*args, timeout=120, **kw):
     return subprocess.run([sys.executable, "-m", "scorepa_viz.cli", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout, **kw)
 
 
-def assert_one_line_error(r, needle):
-    assert r.returncode == 2, (r.returncode, r.stderr[-1500:])
-    assert "Traceback" not in r.stderr
-    lines = [line for line in r.stderr.strip().splitlines() if line.strip()]
-    assert len(lines) == 1 and needle in lines[0], r.stderr
+def message_lines(stderr: str) -> list[str]:
+    """What stderr shows besides progress bars: each \\r-separated segment with the bars cut out."""
+    out = []
+    for line in stderr.splitlines():  # also splits on \r: each redraw of a bar is its own segment
+        rest = PROGRESS.sub("", line).strip()
+        if rest:
+            out.append(rest)
+    return out
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--port", "70000"], "--port"),
-    (["--port", "-1"], "--port"),
-    (["--host", "8.8.8.8"], "not an address of this machine"),
-    (["--host", "bogus.invalid"], "not a known host"),
-    (["--host", "0.0.0.0"], "--allow-remote"),
-    (["--max-fps", "0"], "--max-fps"),
-])
-def test_the_viewer_refuses_bad_serving_settings_before_loading_anything(args, needle):
-    # Each of these used to hang or serve silently; a timeout here is a failure too.
-    assert_one_line_error(cli("--category", "chair", *args, timeout=60), needle)
+def assert_one_line_error(r, needle, code=2):
+    assert r.returncode == code, (r.returncode, r.stderr[-1500:])
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    lines = message_lines(r.stderr)
+    assert len(lines) == 1 and needle in lines[0], r.stderr[-1500:]
 
 
-@pytest.mark.parametrize("args,needle", [(["--port", "70000"], "--port"), (["--host", "bogus.invalid"], "not a known host")])
-def test_replay_refuses_bad_serving_settings(tmp_path, args, needle):
-    (tmp_path / "recording.viser").write_bytes(b"")
-    assert_one_line_error(cli("replay", tmp_path, *args, timeout=60), needle)
+def temporaries(*folders: Path) -> list[Path]:
+    """Every temporary or partial file an interrupted write could leave (ours, and the old `.partial`)."""
+    return [p for d in folders if d.exists() for p in d.rglob("*") if ".tmp-" in p.name or p.name.endswith(".partial")]
 
 
-def test_replay_on_a_port_in_use_is_a_one_line_error(tmp_path):
-    import socket
-
-    (tmp_path / "recording.viser").write_bytes(b"")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        s.listen()
-        r = cli("replay", tmp_path, "--port", s.getsockname()[1], timeout=60)
-    assert_one_line_error(r, "can't serve")
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("args,needle", [(["--shapes", "0"], "--shapes"), (["--shapes", "-1"], "--shapes"),
-                                         (["--threads", "-1"], "--threads")])
-def test_eval_refuses_bad_counts(args, needle):
-    assert_one_line_error(cli("eval", "--category", "chair", *args), needle)
+# -- file systems --------------------------------------------------------------------------------------
+class Disks:
+    """A 64 KiB tmpfs (full for any of our outputs) and a read-only one, each holding an existing `keep.h5`."""
+
+    def __init__(self, root: Path):
+        self.full, self.ro = root / "full", root / "ro"
+        self.mounted: list[Path] = []
+        for d, size in ((self.full, "64k"), (self.ro, "1m")):
+            d.mkdir()
+            subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(d)], check=True)
+            self.mounted.append(d)
+            (d / "keep.h5").write_bytes(b"an earlier output")
+        subprocess.run(["mount", "-o", "remount,ro", str(self.ro)], check=True)
+
+    def close(self):
+        for d in self.mounted:
+            subprocess.run(["umount", str(d)], check=False)
+
+
+def needs_root():
+    if os.geteuid() != 0:
+        pytest.fail("the disk-full and read-only cases mount a small tmpfs, which needs root "
+                    "(`mount -t tmpfs -o size=64k tmpfs DIR`); run this file as root")
+
+
+@pytest.fixture(scope="module")
+def disks(tmp_path_factory):
+    needs_root()
+    d = Disks(tmp_path_factory.mktemp("disks"))
+    yield d
+    d.close()
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A tmpfs of 6 MiB, for writes that fill the disk part way."""
+    needs_root()
+    d = tmp_path / "small"
+    d.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=6m", "tmpfs", str(d)], check=True)
+    yield d
+    subprocess.run(["umount", str(d)], check=False)
+
+
+# -- the inputs ----------------------------------------------------------------------------------------
+@dataclass
+class World:
+    root: Path
+    disks: Disks | None
+    good: Path = field(init=False)
+    ckpt: Path = field(init=False)
+
+
+def _bad_h5(good: Path, path: Path, edit: Callable[[h5py.File], None]) -> Path:
+    shutil.copy(good, path)
+    with h5py.File(path, "a") as f:
+        edit(f)
+    return path
+
+
+def _string_poses(f):
+    g = f[sorted(f.keys())[0]]
+    n = g["part_poses"].shape[0]
+    del g["part_poses"]
+    g.create_dataset("part_poses", data=np.array([["x"] * 7] * n, dtype=h5py.string_dtype()))
+
+
+def _zero_points(f):
+    g = f[sorted(f.keys())[0]]
+    n = g["part_pcs"].shape[0]
+    for name in ("part_pcs", "contact_points", "sym"):
+        del g[name]
+    g.create_dataset("part_pcs", data=np.zeros((n, 0, 3), np.float32))
+
+
+def _dgl_dir(root: Path, records, copies: int = 1) -> Path:
+    """DGL's layout with `copies` shapes per record (links to one pair of files)."""
+    (root / "shape_data").mkdir(parents=True)
+    (root / "contact_points").mkdir()
+    ids = []
+    for i, rec in enumerate(records):
+        data = {"part_pcs": rec.part_pcs, "part_poses": rec.part_poses, "geo_part_ids": rec.geo_part_ids}
+        shape, contact = (root / "shape_data" / f"{i}_level3.npy",
+                          root / "contact_points" / f"pairs_with_contact_points_{i}_level3.npy")
+        np.save(shape, np.array(data, dtype=object), allow_pickle=True)
+        np.save(contact, rec.contact_points)
+        ids.append(str(i))
+        for c in range(1, copies):
+            sid = f"{i}{c:05d}"
+            os.link(shape, root / "shape_data" / f"{sid}_level3.npy")
+            os.link(contact, root / "contact_points" / f"pairs_with_contact_points_{sid}_level3.npy")
+            ids.append(sid)
+    np.save(root / "Chair.train.npy", np.array(ids))
+    return root
+
+
+def _resume_state(net: torch.nn.Module, run: dict | None) -> dict:
+    opt = torch.optim.AdamW(net.parameters())
+    state = {"net": net.state_dict(), "ema": net.state_dict(), "opt": opt.state_dict(), "step": 2, "elapsed": 1.0}
+    return state if run is None else {**state, "run": run}
+
+
+def _run_dir(root: Path, state) -> Path:
+    root.mkdir()
+    torch.save(state, root / "last.pt")
+    (root / "log.jsonl").write_text('{"step": 1}\n{"step": 2}\n')
+    return root
+
+
+@dataclass
+class Case:
+    args: list
+    needle: str
+    code: int = 2
+    keep: list[Path] = field(default_factory=list)  # existing files that must come through unchanged
+    watch: list[Path] = field(default_factory=list)  # folders that must hold no temporary file afterwards
+    absent: list[Path] = field(default_factory=list)  # outputs that must not appear
+    signal: int | None = None  # send this once `ready()` holds
+    ready: Callable[[], bool] | None = None
+    port_in_use: bool = False
+
+
+def build_cases(w: World) -> dict[str, Case]:
+    r, good, ckpt = w.root, w.good, w.ckpt
+    serve = {
+        "view --port 70000": Case(["--category", "chair", "--port", "70000"], "--port"),
+        "view --port -1": Case(["--category", "chair", "--port", "-1"], "--port"),
+        "view --host 8.8.8.8": Case(["--category", "chair", "--host", "8.8.8.8"], "not an address of this machine"),
+        "view --host bogus.invalid": Case(["--category", "chair", "--host", "bogus.invalid"], "not a known host"),
+        "view --host 0.0.0.0": Case(["--category", "chair", "--host", "0.0.0.0"], "--allow-remote"),
+        "view --max-fps 0": Case(["--category", "chair", "--max-fps", "0"], "--max-fps"),
+        "replay --port 70000": Case(["replay", r / "replay", "--port", "70000"], "--port"),
+        "replay --host bogus.invalid": Case(["replay", r / "replay", "--host", "bogus.invalid"], "not a known host"),
+        "replay on a port in use": Case(["replay", r / "replay", "--port", "PORT"], "can't serve", port_in_use=True),
+        "eval --shapes 0": Case(["eval", "--category", "chair", "--shapes", "0"], "--shapes"),
+        "eval --shapes -1": Case(["eval", "--category", "chair", "--shapes", "-1"], "--shapes"),
+        "eval --threads -1": Case(["eval", "--category", "chair", "--threads", "-1"], "--threads"),
+    }
+    eval_tiny = ["eval", "--category", "chair", "--checkpoint", ckpt, "--data", good, "--shapes", "1", "--samples", "1"]
+    feat = r / "feat" / "chair.safetensors"
+    inputs = {
+        "h5 string-dtype part_poses": Case(["data", "preview", "--file", r / "strings.h5", "--out", r / "p1.png"],
+                                           "part_poses is", absent=[r / "p1.png"]),
+        "h5 a non-group key": Case(["data", "preview", "--file", r / "nongroup.h5", "--out", r / "p2.png"],
+                                   "is not a shape group", absent=[r / "p2.png"]),
+        "h5 clouds of 0 points": Case(["data", "preview", "--file", r / "zero.h5", "--out", r / "p3.png"],
+                                      "0 points", absent=[r / "p3.png"]),
+        "convert-dgl corrupt pickle --trust-pickle": Case(
+            ["data", "convert-dgl", "--root", r / "dgl_bad", "--category", "Chair", "--split", "train",
+             "--out", r / "dgl_out" / "keep.h5", "--trust-pickle"], "can't read it as a DGL shape file",
+            keep=[r / "dgl_out" / "keep.h5"], watch=[r / "dgl_out"]),
+        "checkpoint feat_len 60000": Case(["eval", "--category", "chair", "--checkpoint", feat, "--data", good],
+                                          "the config's architecture needs [60000"),
+        "train --resume from a B-Global state": Case(
+            ["train", "--data", good, "--out", r / "foreign", "--resume", "--steps", "4", *TINY],
+            "not this run's ScoreNet", keep=[r / "foreign" / "last.pt", r / "foreign" / "log.jsonl"]),
+        "train --resume from a table run": Case(
+            ["train", "--data", good, "--out", r / "table_run", "--resume", "--steps", "4", *TINY],
+            "run with category 'table'", keep=[r / "table_run" / "last.pt", r / "table_run" / "log.jsonl"]),
+    }
+    cases = {**serve, **inputs}
+    if w.disks is not None:
+        full, ro = w.disks.full, w.disks.ro
+        cases.update({
+            "train --out on a full disk": Case(["train", "--data", good, "--out", full / "run", "--steps", "2", *TINY],
+                                               "free on its disk", absent=[full / "run"], watch=[full]),
+            "train --out on a read-only disk": Case(["train", "--data", good, "--out", ro / "run", "--steps", "2", *TINY],
+                                                    "is not writable", absent=[ro / "run"]),
+            "data generate onto a full disk": Case(
+                ["data", "generate", "--category", "chair", "--num", "2", "--out", full / "keep.h5"],
+                "free on its disk", keep=[full / "keep.h5"], watch=[full]),
+            "data generate onto a read-only disk": Case(
+                ["data", "generate", "--category", "chair", "--num", "2", "--out", ro / "keep.h5"],
+                "is not writable", keep=[ro / "keep.h5"]),
+            "eval --json onto a read-only disk": Case([*eval_tiny, "--json", ro / "r.json"], "r.json", absent=[ro / "r.json"]),
+            "export-official onto a full disk": Case(["export-official", r / "official" / "chair.safetensors",
+                                                      "--out", full / "o.pth"], "free on its disk",
+                                                     absent=[full / "o.pth"], watch=[full]),
+        })
+    gen1, gen2, run = r / "gen1", r / "gen2", r / "sigrun"
+    started = lambda d: lambda: any(".tmp-" in p.name for p in d.iterdir())  # noqa: E731
+    logged = lambda: (run / "log.jsonl").exists() and len((run / "log.jsonl").read_text().splitlines()) >= 3  # noqa: E731
+    cases.update({
+        "data generate, SIGINT": Case(["data", "generate", "--category", "chair", "--num", "400", "--out", gen1 / "keep.h5"],
+                                      "interrupted (SIGINT)", 130, keep=[gen1 / "keep.h5"], watch=[gen1],
+                                      signal=signal.SIGINT, ready=started(gen1)),
+        "data generate --workers 2, SIGTERM": Case(
+            ["data", "generate", "--category", "chair", "--num", "400", "--workers", "2", "--out", gen2 / "keep.h5"],
+            "interrupted (SIGTERM)", 143, keep=[gen2 / "keep.h5"], watch=[gen2], signal=signal.SIGTERM, ready=started(gen2)),
+        "convert-dgl, SIGTERM": Case(["data", "convert-dgl", "--root", r / "dgl_big", "--category", "Chair", "--split",
+                                      "train", "--out", r / "dgl_sig" / "keep.h5", "--trust-pickle"],
+                                     "interrupted (SIGTERM)", 143, keep=[r / "dgl_sig" / "keep.h5"], watch=[r / "dgl_sig"],
+                                     signal=signal.SIGTERM, ready=started(r / "dgl_sig")),
+        "train, SIGTERM": Case(["train", "--data", good, "--out", run, "--steps", "3000", "--save-every", "1", *TINY],
+                               "interrupted (SIGTERM)", 143, watch=[run], signal=signal.SIGTERM, ready=logged),
+        "eval, SIGINT": Case(["eval", "--category", "chair", "--checkpoint", ckpt, "--data", good, "--samples", "10",
+                              "--json", r / "e.json"], "interrupted (SIGINT)", 130, absent=[r / "e.json"],
+                             signal=signal.SIGINT, ready=None),
+    })
+    return cases
+
+
+def make_world(root: Path, disks: Disks | None) -> World:
+    w = World(root, disks)
+    recs = list(generate_records("chair", 3, seed=1))
+    w.good = root / "good.h5"
+    write_shapes(w.good, recs, category="chair", split="train")
+    w.ckpt = root / "ck" / "chair.safetensors"
+    save_checkpoint(w.ckpt, ScoreNet(ModelConfig(**TINY_NET)), {"category": "chair"})
+    (root / "replay").mkdir()
+    (root / "replay" / "recording.viser").write_bytes(b"")
+    _bad_h5(w.good, root / "strings.h5", _string_poses)
+    _bad_h5(w.good, root / "nongroup.h5", lambda f: f.create_dataset("zz_not_a_shape", data=np.zeros(3)))
+    _bad_h5(w.good, root / "zero.h5", _zero_points)
+    bad = root / "dgl_bad"
+    _dgl_dir(bad, recs[:1])
+    (bad / "shape_data" / "0_level3.npy").write_bytes(b"\x93NUMPY\x01\x00" + b"\x80\x04 not a pickle")
+    (root / "dgl_out").mkdir()
+    shutil.copy(w.good, root / "dgl_out" / "keep.h5")
+    _dgl_dir(root / "dgl_big", recs, copies=1000)
+    (root / "dgl_sig").mkdir()
+    shutil.copy(w.good, root / "dgl_sig" / "keep.h5")
+    for name in ("gen1", "gen2"):
+        (root / name).mkdir()
+        shutil.copy(w.good, root / name / "keep.h5")
+    feat = root / "feat" / "chair.safetensors"
+    feat.parent.mkdir()
+    shutil.copy(w.ckpt, feat)
+    meta = json.loads(w.ckpt.with_suffix(".json").read_text())
+    meta["model"]["feat_len"] = 60000  # 14 GB of weights if it were believed
+    feat.with_suffix(".json").write_text(json.dumps(meta))
+    save_checkpoint(root / "official" / "chair.safetensors", ScoreNet(official_config(16)), {"category": "chair"})
+    _run_dir(root / "foreign", _resume_state(BGlobal(BGlobalConfig(**TINY_NET)), None))
+    run_id = _run_identity(replace(TrainConfig(category="table"), score_net=replace(TrainConfig().score_net, **TINY_NET)))
+    _run_dir(root / "table_run", _resume_state(ScoreNet(replace(TrainConfig().score_net, **TINY_NET)), run_id))
+    return w
+
+
+def run_case(case: Case) -> dict:
+    """Run one case; returns the process result and what was found afterwards."""
+    before = {p: digest(p) for p in case.keep}
+    t0 = time.time()
+    if case.port_in_use:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            s.listen()
+            args = [str(s.getsockname()[1]) if a == "PORT" else a for a in case.args]
+            r = cli(*args, timeout=90)
+    elif case.signal is None:
+        r = cli(*case.args, timeout=120)
+    else:
+        p = subprocess.Popen([sys.executable, "-m", "scorepa_viz.cli", *map(str, case.args)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        wait_until = time.time() + (4 if case.ready is None else 90)
+        while time.time() < wait_until and p.poll() is None and not (case.ready and case.ready()):
+            time.sleep(0.1)
+        still_running = p.poll() is None
+        time.sleep(0.3)
+        p.send_signal(case.signal)
+        out, err = p.communicate(timeout=90)
+        r = subprocess.CompletedProcess(p.args, p.returncode, out, err)
+        r.still_running = still_running
+    return {"r": r, "seconds": time.time() - t0, "changed": [str(p) for p in case.keep if digest(p) != before[p]],
+            "temporaries": [str(p) for p in temporaries(*case.watch)],
+            "appeared": [str(p) for p in case.absent if p.exists()]}
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    """Every case, three at a time (they are independent; the CLI's start-up dominates each)."""
+    disks = Disks(tmp_path_factory.mktemp("disks")) if os.geteuid() == 0 else None
+    try:
+        world = make_world(tmp_path_factory.mktemp("inputs"), disks)
+        cases = build_cases(world)
+        with ThreadPoolExecutor(3) as pool:
+            futures = {name: pool.submit(run_case, c) for name, c in cases.items()}
+            yield cases, {name: f.result() for name, f in futures.items()}
+    finally:
+        if disks is not None:
+            disks.close()
+
+
+CLI_CASES = ["view --port 70000", "view --port -1", "view --host 8.8.8.8", "view --host bogus.invalid",
+             "view --host 0.0.0.0", "view --max-fps 0", "replay --port 70000", "replay --host bogus.invalid",
+             "replay on a port in use", "eval --shapes 0", "eval --shapes -1", "eval --threads -1",
+             "h5 string-dtype part_poses", "h5 a non-group key", "h5 clouds of 0 points",
+             "convert-dgl corrupt pickle --trust-pickle", "checkpoint feat_len 60000",
+             "train --resume from a B-Global state", "train --resume from a table run"]
+DISK_CASES = ["train --out on a full disk", "train --out on a read-only disk", "data generate onto a full disk",
+              "data generate onto a read-only disk", "eval --json onto a read-only disk", "export-official onto a full disk"]
+SIGNAL_CASES = ["data generate, SIGINT", "data generate --workers 2, SIGTERM", "convert-dgl, SIGTERM",
+                "train, SIGTERM", "eval, SIGINT"]
+
+
+def check_case(ran, name):
+    cases, results = ran
+    if name not in results:
+        needs_root()
+    case, res = cases[name], results[name]
+    assert_one_line_error(res["r"], case.needle, case.code)
+    assert res["changed"] == [], f"an existing output was changed: {res['changed']}"
+    assert res["temporaries"] == [], f"left behind: {res['temporaries']}"
+    assert res["appeared"] == [], f"written anyway: {res['appeared']}"
+    return res
+
+
+@pytest.mark.parametrize("name", CLI_CASES)
+def test_a_bad_input_is_refused_in_one_line(ran, name):
+    # Each of these used to hang, serve silently, allocate gigabytes or print a traceback.
+    check_case(ran, name)
+
+
+@pytest.mark.parametrize("name", DISK_CASES)
+def test_an_unwritable_destination_is_refused_before_the_work(ran, name):
+    res = check_case(ran, name)
+    if not name.startswith("eval"):  # eval's check before the work is evaluate.check_outputs (below)
+        assert res["seconds"] < 30, "refused only after the work"
+
+
+@pytest.mark.parametrize("name", SIGNAL_CASES)
+def test_sigint_and_sigterm_clean_up_and_exit_130_or_143(ran, name):
+    res = check_case(ran, name)
+    assert getattr(res["r"], "still_running", True), "the command ended before the signal; make it longer"
+
+
+def test_an_interrupted_training_keeps_a_whole_log_and_a_loadable_state(ran):
+    cases, _ = ran
+    run = cases["train, SIGTERM"].args[cases["train, SIGTERM"].args.index("--out") + 1]
+    lines = (run / "log.jsonl").read_text().splitlines()
+    steps = [json.loads(line)["step"] for line in lines]  # every line whole
+    state = torch.load(run / "last.pt", weights_only=True)
+    assert steps == list(range(1, len(steps) + 1)) and state["step"] in (steps[-1], steps[-1] - 1)
+
+
+# -- the atomic-write helper, in process ------------------------------------------------------------------
+def test_a_finished_write_replaces_the_target_and_leaves_no_temporary(tmp_path):
+    target = tmp_path / "out.json"
+    target.write_text("old")
+    with atomic_path(target) as tmp:
+        assert tmp.parent == tmp_path and tmp.name.startswith(".out.tmp-") and tmp.suffix == ".json"
+        assert target.read_text() == "old"  # nothing visible until the end
+        tmp.write_text("new")
+    assert target.read_text() == "new" and temporaries(tmp_path) == []
+    assert oct(target.stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@pytest.mark.parametrize("failure", [RuntimeError("boom"), KeyboardInterrupt(), ValueError("verify")])
+def test_a_failed_or_interrupted_write_leaves_the_target_as_it_was(tmp_path, failure):
+    target = tmp_path / "out.mp4"
+    target.write_bytes(b"a good video")
+
+    def verify(tmp):
+        raise failure
+
+    with pytest.raises(type(failure)):
+        if isinstance(failure, ValueError):  # refused by the verify callback, after a complete write
+            with atomic_path(target, verify=verify) as tmp:
+                tmp.write_bytes(b"frames")
+        else:
+            with atomic_path(target) as tmp:
+                tmp.write_bytes(b"half a vid")
+                raise failure
+    assert target.read_bytes() == b"a good video" and temporaries(tmp_path) == []
+
+
+def test_files_written_together_are_replaced_together_or_not_at_all(tmp_path):
+    a, b = tmp_path / "w.safetensors", tmp_path / "w.json"
+    a.write_text("old a")
+    b.write_text("old b")
+    seen = []
+
+    def verify(ta, tb):
+        seen.append((ta.read_text(), tb.read_text()))
+        raise ValueError("the weights don't read back")
+
+    with pytest.raises(ValueError), atomic_paths(a, b, verify=verify) as (ta, tb):
+        ta.write_text("new a")
+        tb.write_text("new b")
+    assert seen == [("new a", "new b")] and (a.read_text(), b.read_text()) == ("old a", "old b")
+    assert temporaries(tmp_path) == []
+
+
+def test_a_write_that_fills_the_disk_is_a_one_line_error_and_keeps_the_old_file(disks):
+    target = disks.full / "keep.h5"  # torch.save reports a full disk as "unexpected pos ..."
+    with pytest.raises(OutputError, match="can't write it") as e:
+        with atomic_path(target) as tmp:
+            torch.save({"w": torch.zeros(100_000)}, tmp)
+    assert "\n" not in str(e.value)
+    assert target.read_bytes() == b"an earlier output" and temporaries(disks.full) == []
+
+
+def test_an_hdf5_file_that_would_fill_the_disk_stops_before_it_does(small_disk):
+    rec = next(generate_records("chair", 1, seed=2))
+    target = small_disk / "keep.h5"
+    write_shapes(target, [rec], category="chair", split="train")
+    before = digest(target)
+    many = (replace(rec, shape_id=f"copy_{i}") for i in range(200))  # ~12 MB for a 6 MiB disk
+    with pytest.raises(OutputError, match="disk is full"):
+        write_shapes(target, many, category="chair", split="train")
+    assert digest(target) == before and len(ShapeFile(target)) == 1 and temporaries(small_disk) == []
+
+
+@pytest.mark.parametrize("where,needle", [("missing/deeper/out.h5", None), ("afile/out.h5", "is a file"),
+                                          ("adir", "is a folder")])
+def test_output_paths_are_checked_before_any_work(tmp_path, where, needle):
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "adir").mkdir()
+    if needle is None:  # a folder that can be made is fine, and is not made by the check
+        assert check_output_path(tmp_path / where) == tmp_path / where
+        assert not (tmp_path / "missing").exists()
+    else:
+        with pytest.raises(OutputError, match=needle):
+            check_output_path(tmp_path / where)
+
+
+def test_a_full_or_read_only_disk_is_refused_by_the_check(disks):
+    with pytest.raises(OutputError, match="free on its disk"):
+        check_output_path(disks.full / "x.h5")
+    with pytest.raises(OutputError, match="not writable"):
+        check_output_path(disks.ro / "sub" / "x.h5")
+    with pytest.raises(OutputError, match="Read-only file system"):  # written without the check first
+        write_text(disks.ro / "x.json", "{}")
+
+
+def test_eval_outputs_are_checked_up_front(tmp_path, disks):
+    check_outputs(tmp_path / "r.json", tmp_path / "p.h5")
+    with pytest.raises(OutputError, match="not writable"):
+        check_outputs(disks.ro / "r.json", None)
+    with pytest.raises(OutputError, match="both --json and --predictions-out"):
+        check_outputs(tmp_path / "same", tmp_path / "same")

@@ -18,7 +18,8 @@ from PIL import Image
 
 from browser_util import TIMEOUT_MS, launch, wait_until
 from scorepa_viz.app import Session, start_viewer
-from scorepa_viz.app.record import record
+from scorepa_viz.app.headless import record
+from scorepa_viz.app.recorder import Recorder
 from scorepa_viz.app.replay import REPLAY_FILE, serve_replay
 from scorepa_viz.app.video import Caption, VideoWriter, annotate, frame_indices, parse_size
 from scorepa_viz.samplers import SamplerConfig
@@ -34,8 +35,9 @@ def recorded(tmp_path_factory):
     Its own Playwright runs inside record(), so tests list it before `browser` (one per thread at a time).
     """
     out = tmp_path_factory.mktemp("record")
-    written = record(out / "chair.mp4", samples=2, seed=0, every=EVERY, fps=10, size=SIZE, steps=STEPS,
-                     final_corrector_steps=FINAL, replay_out=out / "replay",
+    written = record(out / "chair.mp4", samples=2, seed=0, every=EVERY, fps=10, size=SIZE,
+                     config=SamplerConfig.for_category("chair", steps=STEPS, final_corrector_steps=FINAL),
+                     replay_out=out / "replay",
                      resources=tiny_resources(assembling=True), progress=False)
     return written
 
@@ -98,13 +100,14 @@ def test_export_replay_button_writes_a_self_contained_folder(tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     session = Session(server, tiny_resources())
+    recorder = Recorder(session)
     try:
         small_run(session)
         click(session.panels.gui_sample)
         assert session.wait(30) and session.state == "done"
         click(session.panels.gui_export_replay)
-        wait_until(lambda: not session.busy and session.recorder.last_path is not None, timeout=30)
-        folder = session.recorder.last_path
+        wait_until(lambda: not session.busy and recorder.last_path is not None, timeout=30)
+        folder = recorder.last_path
         assert folder.parent == tmp_path / "recordings"
         assert {"index.html", REPLAY_FILE, "play.html"} <= {p.name for p in folder.iterdir()}
         assert f"playbackPath={REPLAY_FILE}" in (folder / "play.html").read_text()
@@ -165,10 +168,11 @@ def test_record_button_in_the_viewer_saves_and_downloads_a_video(browser, tmp_pa
             page.get_by_text("Record", exact=True).click()  # open the folder
             page.get_by_role("button", name="Record video").click()
         assert download.value.suggested_filename.endswith(".mp4")
-        wait_until(lambda: session.recorder.last_path is not None, timeout=30)
-        path = session.recorder.last_path
+        recorder = viewer.recorder_of(session)
+        wait_until(lambda: recorder.last_path is not None, timeout=30)
+        path = recorder.last_path
         assert path.parent == tmp_path / "recordings"
-        n = len(frame_indices(session.num_frames, 4))
+        n = len(frame_indices(session.frames, 4))
         frames = read_video(path)
         assert len(frames) == n and frames[0].shape == (360, 640, 3)
     finally:

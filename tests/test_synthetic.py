@@ -5,7 +5,8 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from scorepa_viz.data.synthetic import CATEGORIES, RawShape, families, generate_raw_shape
+from scorepa_viz.data.synthetic import (CATEGORIES, REGISTRY, Family, RawShape, choose_family, families,
+                                        family_weights, generate_raw_shape)
 
 FAMILIES = [(c, f) for c in CATEGORIES for f in families(c)]
 SEEDS = (0, 1, 2)
@@ -108,8 +109,71 @@ def test_random_family_is_deterministic_and_valid():
         a = generate_raw_shape(category, np.random.default_rng(3))
         b = generate_raw_shape(category, np.random.default_rng(3))
         assert a.family == b.family and a.family in families(category)
-        seen = {generate_raw_shape(category, np.random.default_rng(s)).family for s in range(40)}
-        assert len(seen) >= len(families(category)) - 1
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_random_families_are_drawn_in_proportion_to_their_weights(category):
+    rng = np.random.default_rng(0)
+    n = 6000
+    names = [choose_family(category, rng) for _ in range(n)]
+    weights = family_weights(category)
+    assert sum(weights.values()) == pytest.approx(1.0)
+    for name, p in weights.items():
+        assert REGISTRY[category][name].weight > 0
+        share = names.count(name) / n
+        assert abs(share - p) < 4 * np.sqrt(p * (1 - p) / n), (name, share, p)
+
+
+def test_registry_lists_every_family_once_per_category():
+    for category in CATEGORIES:
+        assert families(category) == tuple(REGISTRY[category])
+        assert all(isinstance(f, Family) and f.name == name for name, f in REGISTRY[category].items())
+    assert {"shell", "folding", "ladder_back", "bar_stool", "club"} <= set(families("chair"))
+    assert {"coffee", "side"} <= set(families("table"))
+    assert {"chandelier", "gooseneck", "globe_lamp", "swing_arm"} <= set(families("lamp"))
+
+
+def test_excluded_families_are_never_drawn():
+    held_out = ("shell", "sled", "cantilever")
+    kept = families("chair", exclude=held_out)
+    assert set(kept) == set(families("chair")) - set(held_out)
+    rng = np.random.default_rng(1)
+    assert not {choose_family("chair", rng, exclude=held_out) for _ in range(2000)} & set(held_out)
+    assert set(family_weights("chair", exclude=held_out)) == set(kept)
+    for seed in range(8):
+        assert generate_raw_shape("chair", np.random.default_rng(seed), exclude=held_out).family in kept
+
+
+def test_excluding_an_unknown_family_or_every_family_raises():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="unknown"):
+        families("chair", exclude=("shel",))
+    with pytest.raises(ValueError, match="excluded"):
+        generate_raw_shape("chair", rng, family="shell", exclude=("shell",))
+    with pytest.raises(ValueError, match="every"):
+        choose_family("table", rng, exclude=families("table"))
+
+
+def test_excluding_the_newer_families_draws_as_the_generator_did_before_them():
+    """Equal weights draw one integer, the generator's original draw, so with the families added
+    later excluded, random-family splits made before them come out the same."""
+    newer = ("club", "shell", "folding", "ladder_back", "bar_stool")
+    kept = families("chair", exclude=newer)
+    assert kept == ("four_leg", "slatted_back", "spindle_back", "armchair", "swivel", "sled", "cantilever", "stool")
+    for seed in range(50):
+        drawn = choose_family("chair", np.random.default_rng(seed), exclude=newer)
+        assert drawn == kept[int(np.random.default_rng(seed).integers(len(kept)))]
+
+
+@pytest.mark.parametrize("category,family", FAMILIES)
+def test_parts_are_closed_non_degenerate_meshes_with_finite_poses(category, family):
+    for seed in SEEDS:
+        shape = generate_raw_shape(category, np.random.default_rng(seed), family)
+        for part in shape.parts:
+            mesh = part.template
+            assert np.all(np.isfinite(part.transform)) and np.all(np.isfinite(mesh.vertices))
+            assert mesh.is_watertight and mesh.is_winding_consistent, (family, part.label)
+            assert mesh.volume > 0 and np.ptp(mesh.vertices, axis=0).min() > 1e-3, (family, part.label)
 
 
 @pytest.mark.parametrize("category,family", FAMILIES)
@@ -129,3 +193,22 @@ def test_unknown_category_or_family_raises():
         generate_raw_shape("chair", rng, family="pedestal")
     with pytest.raises(ValueError):
         families("sofa")
+
+
+def test_generated_records_leave_excluded_families_out(monkeypatch):
+    from scorepa_viz.data import generate
+
+    drawn = []
+
+    def recording(*args, **kwargs):
+        raw = generate_raw_shape(*args, **kwargs)
+        drawn.append(raw.family)
+        return raw
+
+    monkeypatch.setattr(generate, "generate_raw_shape", recording)
+    held_out = ("four_leg", "slatted_back", "shell", "folding", "swivel", "stool")
+    list(generate.generate_records("chair", 8, seed=11, coarse_p=0.0, exclude_families=held_out))
+    assert len(drawn) == 8 and not set(drawn) & set(held_out)
+    # Excluding nothing changes nothing: the default split is the same, shape for shape.
+    a, b = generate.generate_record("chair", 11, 0), generate.generate_record("chair", 11, 0, exclude_families=())
+    assert np.array_equal(a.part_pcs, b.part_pcs) and np.array_equal(a.part_poses, b.part_poses)

@@ -169,3 +169,29 @@ def test_resuming_from_a_corrupt_state_is_a_one_line_error(train_file, tmp_path)
     (out / "last.pt").write_bytes(b"not a torch file")
     r = cli("train", "--data", train_file, "--out", out, "--steps", "2", "--resume", *TINY)
     assert r.returncode == 2 and "can't resume" in r.stderr and "Traceback" not in r.stderr, r.stderr[-1500:]
+
+
+def test_init_starts_from_a_checkpoints_weights(train_file, tmp_path):
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert cli("train", "--data", train_file, "--out", first, "--steps", "3", *TINY).returncode == 0
+    # A learning rate of ~0 keeps the weights where --init put them, so the export must equal them.
+    r = cli("train", "--data", train_file, "--out", second, "--steps", "2", "--init", first / "chair.safetensors",
+            "--optim.lr", "1e-12", "--optim.min-lr", "1e-13", *TINY)
+    assert r.returncode == 0 and "initialised from" in r.stdout, r.stderr[-2000:]
+    a, b = load_file(first / "chair.safetensors"), load_file(second / "chair.safetensors")
+    params = [k for k in a if "running_" not in k and "num_batches" not in k]
+    assert params and all(torch.allclose(a[k], b[k], atol=1e-6) for k in params)
+    # Without --init the same run starts from the seed's random weights, not from the first run's.
+    assert cli("train", "--data", train_file, "--out", tmp_path / "c", "--steps", "2", "--optim.lr", "1e-12",
+               "--optim.min-lr", "1e-13", "--seed", "5", *TINY).returncode == 0
+    c = load_file(tmp_path / "c" / "chair.safetensors")
+    assert any(not torch.allclose(a[k], c[k], atol=1e-6) for k in params)
+
+
+def test_init_from_another_categorys_checkpoint_is_refused(train_file, tmp_path):
+    first = tmp_path / "a"
+    assert cli("train", "--data", train_file, "--out", first, "--steps", "1", *TINY).returncode == 0
+    r = cli("train", "--category", "table", "--data", train_file, "--out", tmp_path / "b", "--steps", "1",
+            "--init", first / "chair.safetensors", *TINY)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "chair" in r.stderr

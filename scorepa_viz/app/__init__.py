@@ -6,10 +6,21 @@ tabs never fight over one run, and closing a tab cancels its run. The only share
 read-only: the test shapes, the models, and the scene's up direction (+y). The cost: each tab
 samples on its own, so N tabs sampling at once share the CPU N ways.
 
+The rooms, each importing only those above it:
+    resources.py  shapes and models, loaded once (`load_resources`), and one shape made ready
+    panels.py     the GUI controls (the Sampler folder generated from SamplerConfig)
+    stage.py      scene drawing (on scene.py's node primitives); charts.py the Metrics folder
+    runs.py       a sampling run's rows stepped and recorded (no threads, no drawing)
+    controls.py   what each control does: a call of the session's API; threads.py its thread slots
+    session.py    one tab's state and threads; its public API is `Session.sample(...)` and read-outs
+    video.py      framing, captions, encoding; replay.py export and serving; recorder.py the Record folder
+    server.py     the viewer (a Session and a Recorder per tab); headless.py `record(...)` via chromium
+
 Entry point: `run_viewer(category="chair", ...)` (the CLI `scorepa-viz --category chair`).
 """
 
-from .server import Viewer, run_viewer, start_viewer, untrained_model
-from .session import Resources, Session
+from .resources import Resources, load_resources, untrained_model
+from .server import Viewer, run_viewer, start_viewer
+from .session import Session
 
-__all__ = ["run_viewer", "start_viewer", "Viewer", "Session", "Resources", "untrained_model"]
+__all__ = ["run_viewer", "start_viewer", "Viewer", "Session", "Resources", "load_resources", "untrained_model"]

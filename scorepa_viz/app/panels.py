@@ -1,55 +1,41 @@
 """The GUI of one session: folders of controls and read-outs, handles named `gui_*`.
 
-Only layout and value ranges live here; what the controls do is wired up in `session.py`.
+Only layout and value ranges live here; what the controls do is wired up in `session.py` (and the
+Record folder in `recorder.py`). The Sampler folder is generated from SamplerConfig's fields and
+their ranges (`samplers.SAMPLER_KNOBS`): a field added there gets its control here.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import fields
 
 import viser
 
-from ..samplers import SAMPLERS, SamplerConfig
+from ..constants import MAX_SAMPLES
+from ..samplers import SAMPLER_KNOBS, Knob, SamplerConfig
 
 REFERENCE_OPTIONS = ("ground truth", "input parts", "both", "none")
 DRAW_OPTIONS = ("meshes", "point clouds")
 POSE_OPTIONS = ("noise-free mean x̄", "with noise x")
-MAX_SAMPLES = 10
 RECORD_SIZES = ("browser window", "1280x720", "1920x1080", "640x360")  # video sizes offered by Record
+SEED_MAX = 2**31 - 1
 
-
-@dataclass(frozen=True)
-class Knob:
-    """A typed-in number's valid range; out-of-range values are clamped and the user is told."""
-
-    label: str
-    lo: float
-    hi: float
-    integer: bool
-
-    def clamp(self, value: float) -> tuple[float, bool]:
-        """(value inside [lo, hi] (rounded for integers), whether it had to change)."""
-        v = float(value)
-        fixed = min(max(v, self.lo), self.hi)
-        if self.integer:
-            fixed = int(round(fixed))
-        return fixed, fixed != v
-
-
-KNOBS = {
-    "steps": Knob("N steps", 2, 2000, True),
-    "corrector_steps": Knob("C correctors", 0, 10, True),
-    "final_corrector_steps": Knob("C_F final correctors", 0, 500, True),
-    "decay": Knob("d decay", 0.0, 10.0, False),
-    "snr": Knob("r snr", 0.01, 2.0, False),
+# The other typed-in numbers: what a run is of (K, seed) and how it is shown and recorded.
+VIEW_KNOBS: dict[str, Knob] = {
     "k": Knob("K samples", 1, MAX_SAMPLES, True),
-    "seed": Knob("Seed", 0, 2**31 - 1, True),
+    "seed": Knob("Seed", 0, SEED_MAX, True),
     "speed": Knob("Playback (steps/s)", 1, 500, True),
     "trace_len": Knob("Trace length", 2, 60, True),
-    "arrow_scale": Knob("Arrow scale", 0.01, 10.0, False),
+    "arrow_scale": Knob("Arrow scale", 0.01, 10.0, step=0.05),
     "record_every": Knob("Every n-th update", 1, 100, True),
     "record_fps": Knob("Video fps", 1, 60, True),
 }
+KNOBS: dict[str, Knob] = {**SAMPLER_KNOBS, **VIEW_KNOBS}
+
+
+def sampler_fields() -> list[str]:
+    """SamplerConfig's field names, in declaration order."""
+    return [f.name for f in fields(SamplerConfig)]
 
 
 class Panels:
@@ -74,14 +60,14 @@ class Panels:
             self.gui_frame_camera = gui.add_button("Frame all")
 
         with gui.add_folder("Sampler"):
-            self.gui_sampler = gui.add_dropdown("Sampler", SAMPLERS, initial_value=defaults.sampler)
-            self.gui_steps = self._number(gui, "steps", defaults.steps, 1)
-            self.gui_corrector = self._number(gui, "corrector_steps", defaults.corrector_steps, 1)
-            self.gui_final_corrector = self._number(gui, "final_corrector_steps", defaults.final_corrector_steps, 1)
-            self.gui_decay = self._number(gui, "decay", float(defaults.decay), 0.1)
-            self.gui_snr = self._number(gui, "snr", float(defaults.snr), 0.01)
-            self.gui_k = gui.add_slider(KNOBS["k"].label, min=1, max=MAX_SAMPLES, step=1, initial_value=k)
-            self.gui_seed = self._number(gui, "seed", 0, 1)
+            # One control per SamplerConfig field, named gui_<field> (gui_sampler, gui_steps, ...).
+            self.sampler_handles: dict[str, viser.GuiInputHandle] = {}
+            for name in sampler_fields():
+                handle = self._control(gui, SAMPLER_KNOBS[name], getattr(defaults, name))
+                self.sampler_handles[name] = handle
+                setattr(self, f"gui_{name}", handle)
+            self.gui_k = gui.add_slider(VIEW_KNOBS["k"].label, min=1, max=MAX_SAMPLES, step=1, initial_value=k)
+            self.gui_seed = self._control(gui, VIEW_KNOBS["seed"], 0)
             self.gui_compare = gui.add_checkbox("Compare PC vs FPC", False,
                                                 hint="Run PC and FPC from the same initial noise, one row each")
             self.gui_sample = gui.add_button("Sample", color="blue", icon=viser.Icon.PLAYER_PLAY)
@@ -98,12 +84,13 @@ class Panels:
             self.gui_timeline = gui.add_slider("Update", min=0, max=1, step=1, initial_value=0, disabled=True)
             self.gui_play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, disabled=True)
             self.gui_loop = gui.add_checkbox("Loop", True)
-            self.gui_speed = gui.add_slider(KNOBS["speed"].label, min=1, max=500, step=1, initial_value=60)
+            self.gui_speed = gui.add_slider(VIEW_KNOBS["speed"].label, min=1, max=500, step=1, initial_value=60)
 
-        with gui.add_folder("Record", expand_by_default=False):
-            # Wired up in record.py (Recorder): a video or a standalone replay of the run on the timeline.
-            self.gui_record_every = self._number(gui, "record_every", 2, 1)
-            self.gui_record_fps = self._number(gui, "record_fps", 30, 1)
+        # Hidden until a recorder is attached (recorder.Recorder, by the viewer), which wires it up.
+        self.record_folder = gui.add_folder("Record", expand_by_default=False, visible=False)
+        with self.record_folder:
+            self.gui_record_every = self._control(gui, VIEW_KNOBS["record_every"], 2)
+            self.gui_record_fps = self._control(gui, VIEW_KNOBS["record_fps"], 30)
             self.gui_record_format = gui.add_dropdown("Video format", ("mp4", "gif"), initial_value="mp4")
             self.gui_record_size = gui.add_dropdown("Video size", RECORD_SIZES, initial_value=RECORD_SIZES[0])
             self.gui_record = gui.add_button("Record video", icon=viser.Icon.VIDEO,
@@ -118,39 +105,44 @@ class Panels:
         with gui.add_folder("Teaching aids"):
             self.gui_poses = gui.add_dropdown("Poses shown", POSE_OPTIONS, initial_value=POSE_OPTIONS[0])
             self.gui_traces = gui.add_checkbox("Trajectories", True, hint="Recent part centres as fading lines")
-            self.gui_trace_len = gui.add_slider(KNOBS["trace_len"].label, min=2, max=60, step=1, initial_value=16)
+            self.gui_trace_len = gui.add_slider(VIEW_KNOBS["trace_len"].label, min=2, max=60, step=1, initial_value=16)
             self.gui_arrows = gui.add_checkbox("Score arrows", False,
                                                hint="σ(t)² × translation score at each part centre: "
                                                     "points at the network's denoised estimate (Tweedie)")
-            self.gui_arrow_scale = self._number(gui, "arrow_scale", 1.0, 0.05)
+            self.gui_arrow_scale = self._control(gui, VIEW_KNOBS["arrow_scale"], 1.0)
 
         self.metrics_folder = gui.add_folder("Metrics")
         with self.metrics_folder:
-            self.gui_metrics = gui.add_markdown("Metrics appear when a run completes: SCD, PA and CA per sample, "
-                                                "QDS and WQDS across samples.")
-        # uPlot charts, re-created after each run (series count follows K); None until then.
+            self.gui_metrics = gui.add_markdown("")
+        # uPlot charts (charts.py), re-created when their series change; None until the first run.
         self.gui_scd_plot: viser.GuiUplotHandle | None = None
         self.gui_sigma_plot: viser.GuiUplotHandle | None = None
 
     @staticmethod
-    def _number(gui: viser.GuiApi, key: str, value: float, step: float) -> viser.GuiNumberHandle:
-        knob = KNOBS[key]
+    def _control(gui: viser.GuiApi, knob: Knob, value) -> viser.GuiInputHandle:
+        """A dropdown for a knob with choices, else a number input bounded by its range."""
+        if knob.choices:
+            return gui.add_dropdown(knob.label, knob.choices, initial_value=value)
         lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
-        return gui.add_number(knob.label, value, min=lo, max=hi, step=step)
+        return gui.add_number(knob.label, int(value) if knob.integer else float(value), min=lo, max=hi,
+                              step=knob.step)
 
-    def knob_handles(self) -> dict[str, viser.GuiInputHandle]:
-        """The typed-in sampler knobs by `KNOBS` key."""
-        return {"steps": self.gui_steps, "corrector_steps": self.gui_corrector,
-                "final_corrector_steps": self.gui_final_corrector, "decay": self.gui_decay, "snr": self.gui_snr,
-                "k": self.gui_k, "seed": self.gui_seed}
+    def number_handles(self) -> dict[str, viser.GuiInputHandle]:
+        """The typed-in numbers that define a run, by KNOBS key (the sampler's, K and the seed)."""
+        numbers = {name: h for name, h in self.sampler_handles.items() if not SAMPLER_KNOBS[name].choices}
+        return {**numbers, "k": self.gui_k, "seed": self.gui_seed}
 
     def sampler_config(self, sampler: str | None = None) -> SamplerConfig:
-        """A SamplerConfig from the current knob values (sampler overridable, for comparisons)."""
-        return SamplerConfig(
-            sampler=sampler or self.gui_sampler.value,
-            steps=int(self.gui_steps.value),
-            corrector_steps=int(self.gui_corrector.value),
-            final_corrector_steps=int(self.gui_final_corrector.value),
-            decay=float(self.gui_decay.value),
-            snr=float(self.gui_snr.value),
-        )
+        """A SamplerConfig from the current control values (sampler overridable, for comparisons)."""
+        values = {}
+        for name, handle in self.sampler_handles.items():
+            knob = SAMPLER_KNOBS[name]
+            values[name] = handle.value if knob.choices else int(handle.value) if knob.integer else float(handle.value)
+        if sampler is not None:
+            values["sampler"] = sampler
+        return SamplerConfig(**values)
+
+    def show_config(self, config: SamplerConfig, set_value) -> None:
+        """Show `config` in the controls; `set_value(handle, value)` assigns without running callbacks."""
+        for name, handle in self.sampler_handles.items():
+            set_value(handle, getattr(config, name))

@@ -16,6 +16,7 @@ Browsers refuse `fetch` from file:// pages, so the folder must be served over ht
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import functools
 import io
@@ -26,19 +27,16 @@ import tempfile
 import threading
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 from urllib.parse import quote
 
-import tyro
 import viser
 
 from . import scene as sc
-from .address import check_serve_address
 from .recording import Cancelled
-from .video import caption, frame_indices
-
-if TYPE_CHECKING:
-    from .session import Session
+from .resources import Resources
+from .session import Session
+from .video import caption, frame_indices, run_title, video_framing
 
 REPLAY_FILE = "recording.viser"
 PLAY_HTML = """<!doctype html>
@@ -91,7 +89,7 @@ def private_server() -> viser.ViserServer:
     return server
 
 
-def export_replay(session: "Session", out_dir: str | os.PathLike, every: int = 1, fps: float = 30.0,
+def export_replay(session: Session, out_dir: str | os.PathLike, every: int = 1, fps: float = 30.0,
                   hold_s: float = 1.5, cancel: Callable[[], bool] = lambda: False,
                   on_progress: Callable[[int, int], None] | None = None) -> Path:
     """Export the session's run (every `every`-th update and the last, at `fps`) as a replay folder.
@@ -100,15 +98,12 @@ def export_replay(session: "Session", out_dir: str | os.PathLike, every: int = 1
     session, its current camera view. The last frame is held `hold_s` seconds before the player
     loops. Raises ValueError without a recorded run, Cancelled when `cancel()` turns true.
     """
-    from .record import run_title, video_framing
-    from .session import Resources, Session
-
     if not session.recordings or session.shape is None:
         raise ValueError("nothing to export yet: sample first")
     if fps <= 0:
         raise ValueError(f"fps must be > 0, got {fps}")
     recs = list(session.recordings)
-    frames = frame_indices(session.num_frames, every)
+    frames = frame_indices(session.frames, every)
     title = run_title(session)
     res = session.res
     # Only this shape: the private session's constructor prepares shape 0, which is then this one.
@@ -191,36 +186,8 @@ def serve_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 0
 
 def _with_client(recording: Path) -> Path:
     """A temporary folder with viser's client and a copy of `recording` (removed at exit)."""
-    import atexit
-
     root = Path(tempfile.mkdtemp(prefix="scorepa-replay-"))
     atexit.register(shutil.rmtree, root, ignore_errors=True)
     shutil.copytree(client_build(), root, dirs_exist_ok=True)
     shutil.copyfile(recording, root / recording.name)
     return root
-
-
-def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127.0.0.1",
-               allow_remote: bool = False) -> None:
-    """Serve an exported replay folder (or a .viser file) locally and print the URL that plays it.
-
-    Args:
-        path: a folder written by `scorepa-viz record --replay-out` or the viewer's Export replay, or a .viser file.
-        port: the port to serve on (0: a free one).
-        host: the address to serve on (127.0.0.1: this machine only).
-        allow_remote: permit a host other than loopback (anyone who can reach it can watch).
-    """
-    warning = check_serve_address(host, port, allow_remote)
-    if warning:
-        print(warning, flush=True)
-    try:
-        httpd, url = serve_replay(path, host, port)
-    except OSError as e:  # the port is taken, say
-        raise ValueError(f"can't serve on {host}:{port} ({e.strerror or e})") from None
-    print(f"serving {path} — open {url}  (Ctrl-C to stop)", flush=True)
-    from .server import wait_for_interrupt
-
-    try:
-        wait_for_interrupt()
-    finally:
-        httpd.shutdown()

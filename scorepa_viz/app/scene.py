@@ -1,4 +1,4 @@
-"""Drawing: one reusable set of scene nodes per assembly, laid out in rows; colours; camera framing.
+"""Scene primitives: one reusable set of scene nodes per assembly, the row layout, camera framing (colours: palette.py).
 
 Layout (world frame, +y up, shapes normalised so the largest part box is 1):
 - lane l (one sampler; two lanes in "Compare samplers"), sample k: root `/lane/{l}/sample/{k}` at
@@ -14,7 +14,6 @@ long session streams updates instead of re-adding geometry.
 
 from __future__ import annotations
 
-import colorsys
 import math
 from dataclasses import dataclass
 
@@ -30,23 +29,6 @@ POINT_SIZE = 0.018
 TRACE_RGB = np.array([250, 250, 250], dtype=np.float32)  # traces fade into the light background
 BEST_RGB = (235, 170, 20)
 MAX_ARROW = 2.0  # longest score arrow drawn, scene units
-
-
-def part_colors(geo_part_ids: np.ndarray) -> np.ndarray:
-    """(P,) geometric-equivalence ids -> (P, 3) uint8: one hue per group, shades within a group."""
-    geo_part_ids = np.asarray(geo_part_ids)
-    groups = list(dict.fromkeys(geo_part_ids.tolist()))  # in order of first appearance
-    out = np.zeros((len(geo_part_ids), 3), dtype=np.uint8)
-    for g_index, gid in enumerate(groups):
-        members = np.nonzero(geo_part_ids == gid)[0]
-        # Golden-ratio hue steps keep neighbouring groups far apart on the wheel.
-        hue = (0.02 + g_index * 0.6180339887) % 1.0
-        for m, p in enumerate(members):
-            frac = 0.5 if len(members) == 1 else m / (len(members) - 1)
-            light = 0.38 + 0.27 * frac  # equivalent copies: same hue, lighter one by one
-            r, g, b = colorsys.hls_to_rgb(hue, light, 0.70)
-            out[p] = (round(r * 255), round(g * 255), round(b * 255))
-    return out
 
 
 @dataclass(frozen=True)

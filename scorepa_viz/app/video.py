@@ -1,21 +1,32 @@
-"""Video frames of a sampling run: which updates to show, their caption, and mp4 / GIF writing.
+"""Videos of a sampling run: which updates to show, the title and captions, the framing, mp4 / GIF writing.
 
-The caption (step, phase, σ(t)) is drawn into the pixels with PIL rather than taken from viser's
+One capture path for the viewer's Record button and for `scorepa-viz record`: for each shown update,
+the session draws that recorded frame (one atomic batch), the browser tab renders exactly it
+(`Session.render_frame` -> viser's `get_render`), the caption is drawn into the pixels and the frame
+goes to the writer. The caption (step, phase, σ(t)) is drawn with PIL rather than taken from viser's
 labels: those are HTML overlays, absent from `get_render` and able to lag the scene by a frame.
-No viser here; `record.py` grabs the renders and feeds them through.
 """
 
 from __future__ import annotations
 
+import math
 import os
+import re
+import time
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable
 
+import imageio.v2 as iio
+import matplotlib
 import numpy as np
+import viser
 from PIL import Image, ImageDraw, ImageFont
 
-from .recording import PHASE_LABELS, Recording
+from . import scene as sc
+from .recording import PHASE_LABELS, Cancelled, Recording
+from .session import Session
 
 FORMATS = ("mp4", "gif")
 
@@ -77,13 +88,8 @@ def caption(recs: list[Recording], frame: int, title: str) -> Caption:
 @lru_cache(maxsize=8)
 def _font(size: int) -> ImageFont.ImageFont:
     """DejaVu Sans (it has σ): Debian's, else matplotlib's copy, else PIL's default."""
-    candidates = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"]
-    try:
-        import matplotlib
-
-        candidates.append(str(Path(matplotlib.__file__).parent / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"))
-    except ImportError:
-        pass
+    candidates = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+                  str(Path(matplotlib.__file__).parent / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf")]
     for path in candidates:
         if os.path.exists(path):
             return ImageFont.truetype(path, size)
@@ -147,8 +153,6 @@ class VideoWriter:
                 raise ValueError(f"frame size must be even for yuv420p, got {W}x{H}")
             self._size = (W, H)
             if self.fmt == "mp4":
-                import imageio.v2 as iio
-
                 # macro_block_size=1: keep the exact size (imageio would otherwise pad to 16).
                 self._mp4 = iio.get_writer(self.path, format="FFMPEG", mode="I", fps=self.fps, codec="libx264",
                                            pixelformat="yuv420p", quality=8, macro_block_size=1,
@@ -193,3 +197,101 @@ class VideoWriter:
             self.close()
         else:
             self.abort()
+
+
+# -- a session's run as a video ---------------------------------------------------------------------
+Progress = Callable[[int, int], None]  # (frames done, frames in all)
+
+
+def run_title(session: Session) -> str:
+    """The first caption line: category, shape, sampler row(s), K; flags an untrained model."""
+    recs, shape = session.recordings, session.shape
+    names = " vs ".join(r.name for r in recs)
+    title = f"Score-PA · {session.res.category} · {shape.record.shape_id} · {names} · K={recs[0].x.shape[1]}"
+    return title + (" · UNTRAINED model" if session.res.untrained else "")
+
+
+def run_stem(session: Session) -> str:
+    """A file-name stem for this run: category_shape_samplers_timestamp."""
+    names = "-".join(r.config.sampler for r in session.recordings)
+    stem = f"{session.res.category}_{session.shape.record.shape_id}_{names}_{time.strftime('%Y%m%d-%H%M%S')}"
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", stem)
+
+
+def camera_pose(client: viser.ClientHandle) -> tuple[np.ndarray, np.ndarray, float]:
+    """The tab's current view as (wxyz, position, vertical fov in radians)."""
+    cam = client.camera
+    return np.array(cam.wxyz), np.array(cam.position), float(cam.fov)
+
+
+def settle_camera(client: viser.ClientHandle, quiet_s: float = 0.5, timeout_s: float = 10.0) -> None:
+    """Wait until the tab stops reporting camera moves (viser's client animates a camera change)."""
+    deadline = time.monotonic() + timeout_s
+    last, since = client.camera.update_timestamp, time.monotonic()
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
+        now = client.camera.update_timestamp
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+
+
+def video_framing(session: Session, aspect: float, fov: float) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at) fitting the whole layout into a `aspect` (w / h) frame of vertical `fov`.
+
+    scene.camera_for leaves room for the GUI panel over the right of a ~16:9 page; a video has no
+    panel and may have any aspect, so this centres the layout and fits it both ways.
+    """
+    s, p = session, session.panels
+    k = s.recordings[0].x.shape[1] + (1 if s.res.bglobal is not None and p.gui_bglobal.value else 0)
+    n_lanes = len(s.recordings)
+    rows = s.stage.input_rows()  # the input-parts grid is drawn behind the rows
+    x0, x1 = -sc.SPACING - 0.6, (k - 1) * sc.SPACING + 0.6
+    z_far, z_near = sc.layout_z_range(n_lanes, rows)
+    centre = np.array([(x0 + x1) / 2, 0.0, (z_far + z_near) / 2])
+    tan_v = math.tan(fov / 2)
+    direction = np.array([0.0, 0.45, 1.0]) / math.hypot(0.45, 1.0)  # camera_for's elevation (~24 deg)
+    # Distance to fit the width of the nearest row (it is closer than the centre, so wider on screen),
+    # and the height: the parts and their labels, plus the layout's depth foreshortened.
+    fit_w = (x1 - x0) / (2 * 0.9 * tan_v * aspect) + (z_near - centre[2]) * direction[2]
+    fit_h = (1.8 + 0.45 * (z_near - z_far)) / (2 * 0.9 * tan_v)
+    return centre + max(fit_w, fit_h, 2.8) * direction, centre
+
+
+def capture_video(session: Session, path: str | os.PathLike, every: int = 2, fps: float = 30.0,
+                  size: tuple[int, int] = (1280, 720), fmt: str | None = None, camera: tuple | None = None,
+                  cancel: Callable[[], bool] = lambda: False, on_progress: Progress | None = None) -> Path:
+    """Write every `every`-th recorded update of the session's run (and the last) as a captioned video.
+
+    session: a client session (its browser tab renders the frames). size: (width, height), even.
+    fmt: "mp4" or "gif" (default: from the extension). camera: (wxyz, position, fov) for every frame
+    (default: the tab's view when the capture starts, so orbiting meanwhile does not shake the video).
+    Returns the path. Raises ValueError without a recorded run, Cancelled (deleting the partial
+    file) when `cancel()` turns true between frames.
+    """
+    recs = list(session.recordings)
+    if not recs:
+        raise ValueError("nothing recorded yet: sample first")
+    camera = camera if camera is not None else camera_pose(session.target)
+    W, H = size
+    frames = frame_indices(session.frames, every)
+    title = run_title(session)
+    path = Path(path)
+    back_to = session.frame
+    writer = VideoWriter(path, fps, fmt or video_format(path))
+    try:
+        for n, f in enumerate(frames):
+            if cancel():
+                raise Cancelled
+            image = session.render_frame(int(f), H, W, camera)
+            writer.append(annotate(image, caption(recs, int(f), title)))
+            if on_progress is not None:
+                on_progress(n + 1, len(frames))
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    finally:
+        session.show_frame(back_to)
+    return path

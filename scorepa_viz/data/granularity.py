@@ -46,7 +46,7 @@ def _rule(name, labels, split=None) -> Rule:
     return Rule(name, frozenset(labels), split)
 
 
-_BACK = {"back_post", "back", "back_rail", "back_slat", "spindle", "crest_rail", "back_support"}
+_BACK = {"back_post", "back", "back_rail", "back_slat", "spindle", "crest_rail", "back_support", "finial"}
 RULES: dict[str, tuple[Rule, ...]] = {
     "chair": (
         _rule("side_frame", {"leg", "back_post", "arm", "arm_support", "stretcher"}, split=0),
@@ -55,8 +55,8 @@ RULES: dict[str, tuple[Rule, ...]] = {
         _rule("leg_base", {"leg", "stretcher", "footrest"}),
         _rule("back", _BACK),
         _rule("shell", {"seat", "back"}),
-        _rule("seat", {"seat", "mechanism"}),
-        _rule("base", {"spoke", "caster", "hub", "column"}),
+        _rule("seat", {"seat", "mechanism", "seat_rail", "seat_slat"}),
+        _rule("base", {"spoke", "caster", "hub", "column", "base", "foot", "footrest", "footrest_support"}),
         _rule("arm", {"arm", "arm_support"}, split=0),
         _rule("frame", {"frame", "stretcher"}),
     ),

@@ -12,12 +12,14 @@ attrs category, shape_id.
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 from typing import Iterable, Iterator
 
 import h5py
 import numpy as np
 
+from ..atomic import OutputError, atomic_path, check_output_path
 from .process import ShapeRecord, compute_contact_points, part_symmetry, symmetry_of, validate_record
 
 FORMAT = "scorepa-viz-parts/1"
@@ -29,21 +31,46 @@ class DatasetError(ValueError):
 
 def write_shapes(path: str | os.PathLike, records: Iterable[ShapeRecord], category: str, split: str,
                  attrs: dict | None = None) -> int:
-    """Write records to a new HDF5 file (atomically: a temp file renamed at the end). Returns the count."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
+    """Write records to a new HDF5 file, atomically. Returns the count.
+
+    The destination is checked before the first record is asked for (records may be a generator
+    doing the real work); the file is written beside it under a hidden name and renamed at the end.
+    An error, a signal, or a disk about to fill leaves no partial file and an existing file as it was.
+    """
+    path = check_output_path(path)
     n = 0
-    with h5py.File(tmp, "w") as f:
-        f.attrs.update({"format": FORMAT, "category": category, "split": split, **(attrs or {})})
-        for rec in records:
-            if rec.category != category:
-                raise DatasetError(f"{path}: shape {rec.shape_id} is a {rec.category}, file is {category}")
-            validate_record(rec, str(path))
-            _write_group(f.create_group(rec.shape_id), rec)
-            n += 1
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update({"format": FORMAT, "category": category, "split": split, **(attrs or {})})
+            for rec in records:
+                if rec.category != category:
+                    raise DatasetError(f"{path}: shape {rec.shape_id} is a {rec.category}, file is {category}")
+                if rec.shape_id in f:
+                    raise DatasetError(f"{path}: shape id {rec.shape_id!r} comes twice")
+                validate_record(rec, str(path))
+                _check_points(rec.part_pcs, rec.shape_id, path)
+                _check_room(tmp, path, rec)
+                _write_group(f.create_group(rec.shape_id), rec)
+                n += 1
+        if n == 0:
+            raise DatasetError(f"{path}: no shapes to write")
     return n
+
+
+def _check_room(tmp: Path, path: Path, rec: ShapeRecord) -> None:
+    """Stop before a write would fill the disk: HDF5 can crash outright when a write fails (a
+    segmentation fault on a full tmpfs), so this is checked here rather than caught after."""
+    need = sum(a.nbytes for a in (rec.part_pcs, rec.part_poses, rec.contact_points, rec.geo_part_ids))
+    if rec.meshes is not None:
+        need += sum(v.nbytes + f.nbytes for v, f in rec.meshes)
+    free = shutil.disk_usage(tmp.parent).free
+    if free < 2 * need + (1 << 20):
+        raise OutputError(f"{path}: the disk is full ({free} bytes left before shape {rec.shape_id}); nothing was written")
+
+
+def _check_points(pcs: np.ndarray, shape_id: str, where) -> None:
+    if pcs.ndim == 3 and pcs.shape[1] == 0:
+        raise DatasetError(f"{where}: shape {shape_id}: its part clouds have 0 points")
 
 
 def _write_group(g: h5py.Group, rec: ShapeRecord) -> None:
@@ -78,12 +105,16 @@ class ShapeFile:
             with h5py.File(self.path, "r") as f:
                 self.attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
                 self.keys = sorted(f.keys())
+                not_groups = [k for k in self.keys if f.get(k, getclass=True) is not h5py.Group]
         except OSError as e:
             raise DatasetError(f"{self.path}: not a readable HDF5 file ({e.__class__.__name__}: truncated or corrupt?)") from None
         if self.attrs.get("format") != FORMAT:
             raise DatasetError(f"{self.path}: not a scorepa-viz dataset (format attr {self.attrs.get('format')!r}, expected {FORMAT!r})")
         if not self.keys:
             raise DatasetError(f"{self.path}: the file holds no shapes")
+        if not_groups:
+            raise DatasetError(f"{self.path}: {not_groups[0]!r} is not a shape group (every key at the root is one "
+                               f"shape){f' (and {len(not_groups) - 1} more)' if len(not_groups) > 1 else ''}")
         self.category = str(self.attrs.get("category", ""))
         if category is not None and self.category.lower() != category.lower():
             raise DatasetError(f"{self.path}: holds {self.category!r} shapes, but {category!r} was asked for")
@@ -108,16 +139,22 @@ class ShapeFile:
         f = self._file()
         try:
             return [int(f[k]["part_pcs"].shape[0]) for k in self.keys]
-        except (OSError, KeyError) as e:
-            raise DatasetError(f"{self.path}: can't read the part counts ({e})") from None
+        except (OSError, KeyError, TypeError, IndexError) as e:
+            raise DatasetError(f"{self.path}: can't read the part counts ({e}; a key that is not a shape group?)") from None
 
     def __getitem__(self, i: int) -> ShapeRecord:
         key = self.keys[i]
         try:
             g = self._file()[key]
+            if not isinstance(g, h5py.Group):
+                raise KeyError(f"{key!r} is a {type(g).__name__.lower()}, not a shape group")
             rec = _read_group(g, key, self.category, self.load_meshes)
+        except DatasetError:
+            raise
         except (OSError, KeyError) as e:
-            raise DatasetError(f"{self.path}: shape {key} can't be read ({e})") from None
+            raise DatasetError(f"{self.path}: shape {key} can't be read ({str(e).strip(chr(34))})") from None
+        except (TypeError, ValueError) as e:  # e.g. strings where numbers belong
+            raise DatasetError(f"{self.path}: shape {key} holds data of the wrong type ({e})") from None
         try:
             validate_record(rec, str(self.path))
         except ValueError as e:
@@ -132,7 +169,12 @@ def _read_group(g: h5py.Group, key: str, category: str, load_meshes: bool = True
     for name in ("part_pcs", "part_poses", "geo_part_ids"):
         if name not in g:
             raise KeyError(f"missing dataset {name!r}")
+    for name in ("part_pcs", "part_poses", "geo_part_ids", "contact_points", "sym"):
+        if name in g and (not isinstance(g[name], h5py.Dataset) or g[name].dtype.kind not in "fiu"):
+            what = g[name].dtype if isinstance(g[name], h5py.Dataset) else "a group"
+            raise TypeError(f"{name} is {what}, not numbers")
     pcs = np.asarray(g["part_pcs"], dtype=np.float32)
+    _check_points(pcs, key, g.file.filename)
     poses = np.asarray(g["part_poses"], dtype=np.float32)
     if "contact_points" in g:
         contacts = np.asarray(g["contact_points"], dtype=np.float32)

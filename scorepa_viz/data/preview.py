@@ -7,24 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..palette import part_colors as palette_colors
 from .process import ShapeRecord, assembled_points
 
 
 def part_colors(geo_part_ids: np.ndarray) -> np.ndarray:
-    """(P,) ids -> (P, 3) RGB in [0, 1]: one hue per equivalence class, related shades inside it."""
-    import colorsys
-
-    ids = np.asarray(geo_part_ids)
-    uniq = sorted(set(ids.tolist()))
-    out = np.zeros((len(ids), 3))
-    golden = 0.61803398875
-    for g_index, g in enumerate(uniq):
-        members = np.nonzero(ids == g)[0]
-        hue = (g_index * golden) % 1.0
-        for k, i in enumerate(members):
-            light = 0.45 + 0.25 * (k / max(1, len(members) - 1)) if len(members) > 1 else 0.55
-            out[i] = colorsys.hls_to_rgb(hue, light, 0.65)
-    return out
+    """(P,) ids -> (P, 3) RGB in [0, 1] (matplotlib's form) of the shared palette."""
+    return palette_colors(geo_part_ids).astype(np.float64) / 255.0
 
 
 def render_grid(records: list[ShapeRecord], out: str | Path, cols: int = 4, size: float = 3.0,

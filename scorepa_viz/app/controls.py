@@ -1,0 +1,60 @@
+"""What each control of a session's panels does: one callback per widget, each a call of the session's API.
+
+The session is passed in, not imported (it calls `wire_controls` while it is built). A value the
+session assigns itself (`is_quiet()`) runs no callback, so showing a value never starts work.
+"""
+
+from __future__ import annotations
+
+from .panels import KNOBS
+
+
+def wire_controls(session) -> None:
+    """Attach the callbacks of `session.panels` to `session` (a session.Session)."""
+    p = session.panels
+
+    def unless_quiet(action):
+        return lambda _: None if session.is_quiet() else action()
+
+    p.gui_shape.on_update(unless_quiet(lambda: session.load_shape(int(p.gui_shape.value))))
+    p.gui_random.on_click(lambda _: session.random_shape())
+    p.gui_reference.on_update(lambda _: session.refresh_layout())
+    p.gui_bglobal.on_update(lambda _: session.refresh_layout())
+    p.gui_draw_as.on_update(lambda _: session.rebuild())
+    p.gui_frame_camera.on_click(lambda _: session.stage.frame_camera(force=True))
+
+    def restart_if_sampling() -> None:  # a knob changed mid-run: restart with it (cancel + join first)
+        if session.sampling:
+            session.sample()
+
+    for key, handle in p.number_handles().items():
+        def on_number(_, key=key, handle=handle) -> None:
+            if not session.is_quiet():
+                session.clamped(key, handle)
+                restart_if_sampling()
+
+        handle.on_update(on_number)
+    for name, handle in p.sampler_handles.items():
+        if KNOBS[name].choices:
+            handle.on_update(unless_quiet(restart_if_sampling))
+    p.gui_compare.on_update(unless_quiet(restart_if_sampling))
+
+    p.gui_sample.on_click(lambda _: session.sample())
+    p.gui_stop.on_click(lambda _: session.stop())
+    p.gui_regenerate.on_click(lambda _: session.regenerate())
+    p.gui_timeline.on_update(unless_quiet(lambda: None if session.sampling else session.show_frame(int(p.gui_timeline.value))))
+    p.gui_play.on_click(lambda _: session.toggle_play())
+
+    for key, handle in (("speed", p.gui_speed), ("trace_len", p.gui_trace_len), ("arrow_scale", p.gui_arrow_scale)):
+        def on_display(_, key=key, handle=handle) -> None:
+            if session.is_quiet():
+                return
+            session.clamped(key, handle)
+            if key == "trace_len":
+                session.resize_traces(int(handle.value))
+            else:
+                session.show_frame(session.frame)
+
+        handle.on_update(on_display)
+    for handle in (p.gui_traces, p.gui_arrows, p.gui_poses):
+        handle.on_update(lambda _: session.show_frame(session.frame))

@@ -1,0 +1,75 @@
+"""SIGINT and SIGTERM handled alike by every long command: clean up, exit 130 or 143, no traceback.
+
+    with interruptible():       # cli.main wraps every command in this
+        run(argv)
+    ...
+    except KeyboardInterrupt as e:
+        return exit_status(e)   # 130 for SIGINT (and a plain Ctrl-C), 143 for SIGTERM
+
+Inside, either signal raises `Interrupted` (a KeyboardInterrupt) in the main thread, so every
+`finally` and context manager runs on the way out: `atomic.atomic_paths` deletes its temporary files
+and leaves the targets as they were, a worker pool is terminated. A second signal while that
+clean-up runs deletes what is left of the temporary files and exits at once. A forked child (a
+multiprocessing worker) takes the default action instead, so it dies quietly rather than printing
+its own traceback; its parent does the reporting.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from .atomic import remove_live_temporaries
+
+HANDLED = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised in the main thread by SIGINT or SIGTERM; `exit_status` is 128 + the signal number."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.exit_status = 128 + signum
+
+
+def exit_status(e: BaseException) -> int:
+    """The shell's status for a process ended by `e`: 128 + signal (130 for a bare KeyboardInterrupt)."""
+    return getattr(e, "exit_status", 128 + signal.SIGINT)
+
+
+def describe(e: BaseException) -> str:
+    """One line for stderr: "interrupted (SIGTERM)"."""
+    name = signal.Signals(e.signum).name if isinstance(e, Interrupted) else "SIGINT"
+    return f"interrupted ({name})"
+
+
+@contextmanager
+def interruptible() -> Iterator[None]:
+    """Turn SIGINT and SIGTERM into `Interrupted` while the block runs (main thread only; a no-op elsewhere)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    owner = os.getpid()
+    seen: list[int] = []
+
+    def handler(signum, frame):
+        if os.getpid() != owner:  # a forked worker: die by the signal, quietly
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        if seen:  # the second signal: clean-up is taking too long, or hangs
+            remove_live_temporaries()
+            os._exit(128 + seen[0])
+        seen.append(signum)
+        raise Interrupted(signum)
+
+    previous = {s: signal.signal(s, handler) for s in HANDLED}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
