@@ -12,6 +12,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from torch import nn
 
+from .constants import INSTANCE_DIM
 from .geometry import quaternion_to_matrix
 from .model import INSTANCE_LABELS, NetConfig, PointNetEncoder, encoder_subset, instance_labels
 
@@ -20,7 +21,7 @@ from .model import INSTANCE_LABELS, NetConfig, PointNetEncoder, encoder_subset, 
 class BGlobalConfig(NetConfig):
     feat_len: int = 256
     pointnet_channels: tuple[int, ...] = (64, 64, 64, 128, 1024)
-    instance_dim: int = 20
+    instance_dim: int = INSTANCE_DIM
     encoder_points: int = 1000
     instance_label: str = "official"  # see model.instance_labels; "rank" for the first shipped checkpoint
 

@@ -8,6 +8,7 @@
     scorepa-viz train --category chair                train (or `--model bglobal`)
     scorepa-viz eval --category chair                 the paper's Table 1 / Table 2 forms
     scorepa-viz record ... / replay <file>            videos and standalone replays
+    scorepa-viz still --sigmas 5,1,0.3 --out s.png    a coarse-to-fine filmstrip for slides
     scorepa-viz import-official|export-official       the paper's pretrained state dicts <-> our checkpoints
 
 Every command is here; what they do lives in the library modules. Errors in what the user passed
@@ -30,6 +31,9 @@ from tqdm import tqdm
 
 from .app.address import check_serve_address
 from .app.headless import CHROMIUM, record
+from .app.links import LinkState
+from .app.still import write_filmstrip
+from .app.stills import DEFAULT_SIGMAS
 from .app.replay import serve_replay
 from .app.server import run_viewer, wait_for_interrupt
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -39,10 +43,11 @@ from .data.generate import generate_record
 from .data.h5format import DatasetError, ShapeFile, write_shapes
 from .data.mesh_import import import_mesh_files, unit_scale
 from .data.preview import render_grid
-from .evaluate import run_evaluation
+from .evaluate import check_outputs, run_evaluation
 from .metrics_official import BATCH_SIZE
 from .official import export_official, import_official
 from .app.video import parse_size
+from .atomic import check_output_path
 from .paths import default_checkpoint
 from .samplers import SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
 from .signals import describe as describe_interrupt, exit_status, interruptible
@@ -104,14 +109,26 @@ class View:
     max_fps: float = 30.0  # most frames a second streamed to each browser tab.
     allow_remote: bool = False  # permit a --host other than loopback (the GUI has no access control).
     sampler: SamplerFlags = SamplerFlags()  # the knobs each tab starts with.
+    shape: int = 0  # test shape each tab opens at.
+    seed: int = 0  # seed of each tab's first run.
+    compare: bool = False  # start in "Compare PC vs FPC" (two rows from the same noise).
+    autostart: bool = False  # sample as soon as a tab opens (a link's ?autostart=1 does the same).
+
+    def start_state(self) -> LinkState:
+        """What each tab opens with (a link's query string goes on top of it)."""
+        given = {k: v for k, v in asdict(self.sampler).items() if v is not None}
+        return LinkState(shape=self.shape, seed=self.seed, samples=self.samples, compare=self.compare,
+                         autostart=self.autostart, sampler=given)
 
     def run(self) -> None:
         if not 1 <= self.samples <= MAX_SAMPLES:
             raise UserError(f"--samples must be between 1 and {MAX_SAMPLES}, got {self.samples}")
+        if self.shape < 0 or self.seed < 0:
+            raise UserError(f"--shape and --seed must be >= 0, got {self.shape} and {self.seed}")
         run_viewer(category=self.category, checkpoint=self.checkpoint, data=self.data, host=self.host,
                    port=self.port, bglobal_checkpoint=self.bglobal_checkpoint, samples=self.samples,
                    max_fps=self.max_fps, allow_remote=self.allow_remote,
-                   sampler=sampler_config(self.sampler, self.category))
+                   sampler=sampler_config(self.sampler, self.category), start=self.start_state())
 
 
 # -- data ----------------------------------------------------------------------------------------
@@ -129,6 +146,7 @@ def data_generate(category: Category, out: Path, split: str = "train", num: int 
     """
     if num < 1:
         raise UserError(f"--num must be >= 1, got {num}")
+    check_output_path(out)  # before the work: a full or read-only disk must not cost the whole run
 
     def records():
         if workers <= 1:
@@ -154,6 +172,7 @@ def data_convert_dgl(root: Path, category: str, split: str, out: Path, trust_pic
         out: the HDF5 file to write.
         trust_pickle: the .npy files are pickles, and loading a pickle can run code; pass this only for files you trust.
     """
+    check_output_path(out)
     n_ids = len(read_shape_ids(root, category, split, trust_pickle))
     bar = tqdm(iter_dgl_split(root, category, split, trust_pickle), total=n_ids, desc=f"convert {category}/{split}")
     n = write_shapes(out, bar, category=category.lower(), split=split, attrs={"source": "dgl", "root": str(root)})
@@ -190,6 +209,7 @@ def data_import_mesh(files: tyro.conf.Positional[list[Path]], category: Category
     """
     if scale is not None and units != "m":
         raise UserError("pass --scale or --units, not both")
+    check_output_path(out)
     recs = import_mesh_files(files, category, seed=seed, up=up, to_metres=unit_scale(units, scale),
                              split_connected=split_connected)
     n = write_shapes(out, recs, category=category, split="test",
@@ -247,6 +267,7 @@ def eval_cmd(category: Category = "chair", checkpoint: Optional[Path] = None,
         predictions_out: write every sample's predicted poses to this HDF5 file (written atomically).
         sampler: the Score-PA rows' knobs (Table 2 varies the sampler and N around them).
     """
+    check_outputs(json_out, predictions_out)
     run_evaluation(category, checkpoint, bglobal_checkpoint, data, samples, sampler_sweep, shapes, seed, json_out,
                    threads, methods, protocol, official_batch_size, predictions_out,
                    sampler=sampler_config(sampler, category))
@@ -311,6 +332,31 @@ def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127
         httpd.shutdown()
 
 
+# -- still ---------------------------------------------------------------------------------------
+def still_cmd(out: Path, category: Category = "chair", shape: int = 0,
+              sigmas: str = ",".join(f"{s:g}" for s in DEFAULT_SIGMAS), seed: int = 0, panel: str = "360x360",
+              checkpoint: Optional[Path] = None, data: Optional[Path] = None, chromium: str = CHROMIUM,
+              sampler: SamplerFlags = SamplerFlags()) -> None:
+    """Write a coarse-to-fine filmstrip PNG: one sample of a test shape at the updates nearest each σ level, labelled.
+
+    Args:
+        out: the PNG to write.
+        category: chair, table or lamp.
+        shape: index into the test split.
+        sigmas: the σ levels, comma-separated, coarse to fine (one panel each).
+        seed: seed of the initial noise.
+        panel: size of one panel, WIDTHxHEIGHT.
+        checkpoint: the score network (default: the shipped one, or an UNTRAINED network).
+        data: an HDF5 dataset file (default: the fixed test split).
+        chromium: the chromium executable that renders (Debian's; never downloaded).
+        sampler: the sampler and its knobs (--sampler.steps N, ...).
+    """
+    written = write_filmstrip(out, category=category, shape=shape, levels=sigmas, seed=seed,
+                              config=sampler_config(sampler, category), panel=parse_size(panel),
+                              checkpoint=checkpoint, data=data, chromium=chromium)
+    print(f"wrote {written}")
+
+
 # -- the official implementation's models ---------------------------------------------------------
 def import_official_cmd(path: tyro.conf.Positional[Path], category: Category, out: Optional[Path] = None) -> None:
     """Convert a model of the official Score-PA code (pretrained_models/<category>.pth) to our checkpoint.
@@ -320,8 +366,9 @@ def import_official_cmd(path: tyro.conf.Positional[Path], category: Category, ou
         category: chair, table or lamp: what the model was trained on.
         out: the checkpoint to write (default: checkpoints/<category>_official.safetensors).
     """
-    model, meta = import_official(path, category)
     out = out if out is not None else default_checkpoint(category, "official")
+    check_output_path(out)
+    model, meta = import_official(path, category)
     save_checkpoint(out, model, meta)
     print(f"wrote {out} (feat_len {model.config.feat_len}, sha256 {meta['provenance']['sha256'][:12]}...)")
 
@@ -333,6 +380,7 @@ def export_official_cmd(checkpoint: tyro.conf.Positional[Path], out: Path) -> No
         checkpoint: our .safetensors checkpoint (graph and instance label "official", the paper's encoder).
         out: the .pth to write.
     """
+    check_output_path(out)
     flags = export_official(load_checkpoint(checkpoint, kind="score").model, out)
     print(f"wrote {out}; the official test.py loads it with --model_dir {out} "
           + " ".join(f"--{k} {v:g}" for k, v in flags.items()))
@@ -348,6 +396,7 @@ Command = Union[
     Annotated[Any, tyro.conf.subcommand("eval", constructor=eval_cmd)],
     Annotated[Any, tyro.conf.subcommand("record", constructor=record_cmd)],
     Annotated[Any, tyro.conf.subcommand("replay", constructor=replay_cmd)],
+    Annotated[Any, tyro.conf.subcommand("still", constructor=still_cmd)],
     Annotated[Any, tyro.conf.subcommand("import-official", constructor=import_official_cmd)],
     Annotated[Any, tyro.conf.subcommand("export-official", constructor=export_official_cmd)],
 ]

@@ -23,6 +23,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
+from .constants import MAX_PARTS
 from .metrics import MetricTotals, qds_wqds
 
 __all__ = [
@@ -42,7 +43,7 @@ __all__ = [
     "OfficialTotals",
 ]
 
-MAX_PARTS = 20  # data_dynamic pads every shape to 20 parts (and drops shapes with more)
+# data_dynamic pads every shape to MAX_PARTS (20) parts and drops shapes with more.
 MATCH_POINTS = 100  # linear_assignment: random.sample(range(1000), 100) points per part
 MATCH_ID_RANGE = 58  # data_dynamic relabels geo ids 1..57 only
 MAX_MATCH_GROUP = 9  # test_every_batch matches match ids 1..9 only

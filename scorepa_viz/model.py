@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
+from .constants import INSTANCE_DIM
 from .sde import VESDE
 
 
@@ -85,7 +86,7 @@ class ModelConfig(NetConfig):
 
     feat_len: int = 256  # official `feat_len`: part feature, pose code, time code and hidden width
     pointnet_channels: tuple[int, ...] = (64, 64, 64, 128, 1024)  # vanilla PointNet per-point MLP
-    instance_dim: int = 20  # one-hot index of a part among its equivalent copies (max 20 parts)
+    instance_dim: int = INSTANCE_DIM  # one-hot index of a part among its equivalent copies (max 20 parts)
     num_edgeconv: int = 3
     fourier_scale: float = 30.0  # Song et al.'s Gaussian Fourier features scale
     encoder_points: int = 1000  # points per part seen by the encoder (a CPU model may use fewer)

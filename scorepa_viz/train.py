@@ -32,7 +32,7 @@ from .geometry import pose6_to_pose7
 from .loss import dsm_loss
 from .metrics import MetricTotals, assembly_metrics
 from .model import ModelConfig, ScoreNet
-from .constants import CPU_NET
+from .constants import CPU_NET, Category
 from .samplers import SamplerConfig
 from .sde import VESDE
 
@@ -75,7 +75,7 @@ def _at_least(cfg, low, *names) -> None:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    category: Literal["chair", "table", "lamp"] = "chair"
+    category: Category = "chair"
     model: Literal["score", "bglobal"] = "score"  # Score-PA, or the B-Global baseline
     data: str | None = None  # HDF5 training split; default data/generated/<category>_train.h5
     out: str | None = None  # run directory; default runs/<category> (runs/<category>_bglobal)
@@ -181,7 +181,10 @@ def native_bf16(device: torch.device) -> bool:
 
 
 def autocast_dtype(cfg: "TrainConfig", device: torch.device) -> torch.dtype | None:
-    """The autocast dtype of training's forward and backward, or None for float32."""
+    """The autocast dtype of training's forward and backward, or None for float32 (always for the
+    B-Global baseline, whose matching loss needs float32)."""
+    if cfg.model != "score":
+        return None
     if cfg.precision == "bf16" or (cfg.precision == "auto" and native_bf16(device)):
         return torch.bfloat16
     return None

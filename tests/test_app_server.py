@@ -103,6 +103,7 @@ def server():
 @pytest.fixture
 def session(server):
     s = Session(server, tiny_resources())
+    s.panels.gui_autoplay.value = False  # tests drive the timeline themselves (autoplay has its own tests)
     yield s
     s.close()
 
@@ -301,7 +302,7 @@ def test_timeline_scrubbing_shows_the_recorded_frame(session):
 
 def test_play_advances_and_pause_stops(session):
     small_run(session, steps=30, final=5)
-    session.panels.gui_speed.value = 200
+    session.panels.gui_speed.value = 1.0  # seconds for the whole run
     click(session.panels.gui_sample)
     session.wait(30)
     session.show_frame(0)
@@ -336,8 +337,8 @@ def test_out_of_range_typed_numbers_are_clamped_and_notified(session):
     assert session.panels.gui_steps.value == 2000
     session.panels.gui_snr.value = -1.0
     assert session.panels.gui_snr.value == pytest.approx(0.01)
-    assert any("N steps" in title for title, _ in session.notices)
-    assert any("r snr" in title for title, _ in session.notices)
+    assert any("N: time steps" in title for title, _ in session.notices)
+    assert any("r: Langevin step-size ratio" in title for title, _ in session.notices)
 
 
 def test_viewer_metrics_wrap_assembly_metrics_on_hand_checked_samples():

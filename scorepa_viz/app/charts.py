@@ -12,6 +12,7 @@ from .recording import Recording, RunScores, format_scores
 
 LANE_RGB = ("rgb(31,119,180)", "rgb(214,39,40)")  # SCD-plot colour families: lane 0 blue-ish, lane 1 red-ish
 HINT = "Metrics appear when a run completes: SCD, PA and CA per sample, QDS and WQDS across samples."
+WAITING = "The final metrics appear when the playback reaches the end of the run."
 
 
 class Charts:
@@ -22,13 +23,16 @@ class Charts:
         self.panels = panels
         self.reset()
 
-    def reset(self) -> None:
-        """Back to the hint; charts hidden (a removal stays in viser's replay buffer, a hidden chart is reused)."""
+    def reset(self, waiting: bool = False) -> None:
+        """Back to the hint (`waiting`: a scored run not yet played to its end); charts hidden.
+
+        A hidden chart is reused by the next `show` (a removal would stay in viser's replay buffer).
+        """
         p = self.panels
         for handle in (p.gui_scd_plot, p.gui_sigma_plot):
             if handle is not None:
                 handle.visible = False
-        p.gui_metrics.content = HINT
+        p.gui_metrics.content = WAITING if waiting else HINT
 
     def show(self, recs: list[Recording], scores: list[RunScores], frames: np.ndarray, n_frames: int) -> None:
         """The metrics table of every row, SCD of each sample at `frames`, σ(t) over all `n_frames`."""

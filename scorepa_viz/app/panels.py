@@ -7,12 +7,14 @@ their ranges (`samplers.SAMPLER_KNOBS`): a field added there gets its control he
 
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import viser
 
 from ..constants import MAX_SAMPLES
+from ..metrics import CA_THRESHOLD, PA_THRESHOLD, QDS_TAU
 from ..samplers import SAMPLER_KNOBS, Knob, SamplerConfig
+from .pacing import PACES
 
 REFERENCE_OPTIONS = ("ground truth", "input parts", "both", "none")
 DRAW_OPTIONS = ("meshes", "point clouds")
@@ -20,17 +22,54 @@ POSE_OPTIONS = ("noise-free mean x̄", "with noise x")
 RECORD_SIZES = ("browser window", "1280x720", "1920x1080", "640x360")  # video sizes offered by Record
 SEED_MAX = 2**31 - 1
 
+# What the sampler knobs are called on screen (the paper's symbol, then plain words) and what their
+# hints say; their ranges stay SamplerConfig's (samplers.SAMPLER_KNOBS).
+SAMPLER_TEXT: dict[str, tuple[str, str]] = {
+    "sampler": ("Sampler", "pc: predictor-corrector (Song et al.). fpc: PC, then C_F final Langevin corrections "
+                           "with decaying noise (Score-PA, the paper's choice). fpc-nodecay: FPC without the decay. "
+                           "ode: the deterministic probability-flow ODE."),
+    "steps": ("N: time steps", "Predictor steps of the reverse SDE from t0 down to eps. Paper: 250."),
+    "corrector_steps": ("C: correctors per step", "Langevin corrector updates after each predictor step. Paper: 1."),
+    "final_corrector_steps": ("C_F: final correctors", "FPC's Langevin corrections at the end (t = eps), "
+                                                       "noise scaled by (1 - i / C_F)^d. Paper: 50."),
+    "decay": ("d: noise-decay power", "Power of the final stage's noise scale (1 - i / C_F)^d; "
+                                      "0 keeps the full noise. Paper: 1."),
+    "snr": ("r: Langevin step-size ratio (snr)", "Signal-to-noise ratio that sets each corrector's step size "
+                                                 "eps = 2 (r |z| / |score|)^2. Paper: 0.2 for chair and table, "
+                                                 "0.12 for lamp; ours is tuned per category."),
+    "t0": ("t0: start time", "Diffusion time the reverse run starts from (the prior). Paper: 1."),
+    "eps": ("eps: end time", "Diffusion time the reverse run stops at. Paper: 1e-3."),
+    "noise_norm": ("Noise norm", "The |z| in the corrector step size: official = sqrt(6 x real parts), "
+                                 "the expected norm; drawn = the norm of the noise drawn."),
+}
+# Sliders (with a number box beside them) for the knobs a teacher slides; the others stay number boxes.
+SLIDER_MARKS: dict[str, tuple] = {
+    "steps": (10, 250, 1000, 2000),
+    "corrector_steps": (0, 1, 5, 10),
+    "final_corrector_steps": (0, 50, 250, 500),
+    "decay": (0, 1, 5, 10),
+    "snr": (0.01, 0.2, 1, 2),
+}
 # The other typed-in numbers: what a run is of (K, seed) and how it is shown and recorded.
 VIEW_KNOBS: dict[str, Knob] = {
     "k": Knob("K samples", 1, MAX_SAMPLES, True),
     "seed": Knob("Seed", 0, SEED_MAX, True),
-    "speed": Knob("Playback (steps/s)", 1, 500, True),
+    "speed": Knob("Playback length (s)", 1, 120, step=0.5),
     "trace_len": Knob("Trace length", 2, 60, True),
     "arrow_scale": Knob("Arrow scale", 0.01, 10.0, step=0.05),
     "record_every": Knob("Every n-th update", 1, 100, True),
     "record_fps": Knob("Video fps", 1, 60, True),
 }
-KNOBS: dict[str, Knob] = {**SAMPLER_KNOBS, **VIEW_KNOBS}
+KNOBS: dict[str, Knob] = {**{name: replace(knob, label=SAMPLER_TEXT[name][0]) for name, knob in SAMPLER_KNOBS.items()},
+                          **VIEW_KNOBS}
+METRIC_HINT = (
+    "SCD: shape chamfer distance between the assembled and the true point clouds (mean squared "
+    "nearest-point distance, both ways); lower is better. "
+    f"PA: share of parts whose chamfer to the truth is below {PA_THRESHOLD}. "
+    f"CA: share of touching part pairs whose contact points end up closer than {CA_THRESHOLD} (squared). "
+    f"QDS = mean over sample pairs of their SCD, counting only samples with CA > {QDS_TAU}; WQDS weights "
+    "each pair by CA_i CA_j instead: higher means varied and still well connected. "
+    "★: the sample with the lowest SCD.")
 
 
 def sampler_fields() -> list[str]:
@@ -44,6 +83,11 @@ class Panels:
     def __init__(self, gui: viser.GuiApi, *, category: str, n_shapes: int, model_label: str,
                  defaults: SamplerConfig, k: int, has_meshes: bool, has_bglobal: bool):
         self.gui_header = gui.add_markdown(f"**Score-PA part assembly** · {category} · {n_shapes} test shapes\n\n{model_label}")
+        # Sample and its status first: they must be in view on a laptop screen without scrolling.
+        self.gui_sample = gui.add_button("Sample", color="blue", icon=viser.Icon.PLAYER_PLAY,
+                                         hint="Draw K assemblies of this shape with the sampler below, then play them back")
+        self.gui_stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP, disabled=True)
+        self.gui_status = gui.add_markdown("**Status:** idle")
 
         with gui.add_folder("Shape"):
             # A one-shape file still gets a usable slider: max must exceed min.
@@ -63,20 +107,19 @@ class Panels:
             # One control per SamplerConfig field, named gui_<field> (gui_sampler, gui_steps, ...).
             self.sampler_handles: dict[str, viser.GuiInputHandle] = {}
             for name in sampler_fields():
-                handle = self._control(gui, SAMPLER_KNOBS[name], getattr(defaults, name))
+                handle = self._control(gui, KNOBS[name], getattr(defaults, name), SAMPLER_TEXT[name][1],
+                                       SLIDER_MARKS.get(name))
                 self.sampler_handles[name] = handle
                 setattr(self, f"gui_{name}", handle)
-            self.gui_k = gui.add_slider(VIEW_KNOBS["k"].label, min=1, max=MAX_SAMPLES, step=1, initial_value=k)
-            self.gui_seed = self._control(gui, VIEW_KNOBS["seed"], 0)
+            self.gui_k = gui.add_slider(VIEW_KNOBS["k"].label, min=1, max=MAX_SAMPLES, step=1, initial_value=k,
+                                        hint="How many assemblies to draw at once, from independent noise. Paper: 10.")
+            self.gui_seed = self._control(gui, VIEW_KNOBS["seed"], 0, "The random seed: the same seed redraws the same samples")
             self.gui_compare = gui.add_checkbox("Compare PC vs FPC", False,
                                                 hint="Run PC and FPC from the same initial noise, one row each")
-            self.gui_sample = gui.add_button("Sample", color="blue", icon=viser.Icon.PLAYER_PLAY)
-            self.gui_stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP, disabled=True)
             self.gui_regenerate = gui.add_button("Regenerate", icon=viser.Icon.REFRESH,
                                                  hint="New samples with a new random seed")
 
         with gui.add_folder("Progress"):
-            self.gui_status = gui.add_markdown("**Status:** idle")
             self.gui_readout = gui.add_markdown("phase —")
             self.gui_progress = gui.add_progress_bar(0.0)
 
@@ -84,7 +127,13 @@ class Panels:
             self.gui_timeline = gui.add_slider("Update", min=0, max=1, step=1, initial_value=0, disabled=True)
             self.gui_play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, disabled=True)
             self.gui_loop = gui.add_checkbox("Loop", True)
-            self.gui_speed = gui.add_slider(VIEW_KNOBS["speed"].label, min=1, max=500, step=1, initial_value=60)
+            self.gui_speed = gui.add_slider(VIEW_KNOBS["speed"].label, min=1, max=120, step=0.5, initial_value=10.0,
+                                            hint="Seconds the whole run takes to play back (then it holds on the result)")
+            self.gui_pace = gui.add_dropdown("Timeline pace", PACES, initial_value=PACES[0],
+                                             hint="Even in log σ(t): each halving of the noise gets the same time, "
+                                                  "the final correctors a short share. Updates: every update the same time.")
+            self.gui_autoplay = gui.add_checkbox("Play back after sampling", True,
+                                                 hint="When a run finishes, play it back from the start at this pace")
 
         # Hidden until a recorder is attached (recorder.Recorder, by the viewer), which wires it up.
         self.record_folder = gui.add_folder("Record", expand_by_default=False, visible=False)
@@ -104,7 +153,7 @@ class Panels:
 
         with gui.add_folder("Teaching aids"):
             self.gui_poses = gui.add_dropdown("Poses shown", POSE_OPTIONS, initial_value=POSE_OPTIONS[0])
-            self.gui_traces = gui.add_checkbox("Trajectories", True, hint="Recent part centres as fading lines")
+            self.gui_traces = gui.add_checkbox("Trajectories", False, hint="Recent part centres as fading lines")
             self.gui_trace_len = gui.add_slider(VIEW_KNOBS["trace_len"].label, min=2, max=60, step=1, initial_value=16)
             self.gui_arrows = gui.add_checkbox("Score arrows", False,
                                                hint="σ(t)² × translation score at each part centre: "
@@ -113,19 +162,24 @@ class Panels:
 
         self.metrics_folder = gui.add_folder("Metrics")
         with self.metrics_folder:
+            self.gui_metrics_help = gui.add_markdown("SCD, PA, CA, QDS: hover for what they measure", hint=METRIC_HINT)
             self.gui_metrics = gui.add_markdown("")
         # uPlot charts (charts.py), re-created when their series change; None until the first run.
         self.gui_scd_plot: viser.GuiUplotHandle | None = None
         self.gui_sigma_plot: viser.GuiUplotHandle | None = None
 
     @staticmethod
-    def _control(gui: viser.GuiApi, knob: Knob, value) -> viser.GuiInputHandle:
-        """A dropdown for a knob with choices, else a number input bounded by its range."""
+    def _control(gui: viser.GuiApi, knob: Knob, value, hint: str | None = None,
+                 marks: tuple | None = None) -> viser.GuiInputHandle:
+        """A dropdown for a knob with choices, a slider (number box beside it) when it has marks, else a number input."""
         if knob.choices:
-            return gui.add_dropdown(knob.label, knob.choices, initial_value=value)
+            return gui.add_dropdown(knob.label, knob.choices, initial_value=value, hint=hint)
         lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
-        return gui.add_number(knob.label, int(value) if knob.integer else float(value), min=lo, max=hi,
-                              step=knob.step)
+        value = int(value) if knob.integer else float(value)
+        if marks is not None:
+            return gui.add_slider(knob.label, min=lo, max=hi, step=knob.step, initial_value=value,
+                                  marks=tuple(m for m in marks if lo <= m <= hi), hint=hint)
+        return gui.add_number(knob.label, value, min=lo, max=hi, step=knob.step, hint=hint)
 
     def number_handles(self) -> dict[str, viser.GuiInputHandle]:
         """The typed-in numbers that define a run, by KNOBS key (the sampler's, K and the seed)."""
@@ -137,6 +191,8 @@ class Panels:
         values = {}
         for name, handle in self.sampler_handles.items():
             knob = SAMPLER_KNOBS[name]
+            if not knob.choices and not is_number(handle.value):
+                raise ValueError(f"{KNOBS[name].label} is not a number: {handle.value!r}")
             values[name] = handle.value if knob.choices else int(handle.value) if knob.integer else float(handle.value)
         if sampler is not None:
             values["sampler"] = sampler
@@ -146,3 +202,8 @@ class Panels:
         """Show `config` in the controls; `set_value(handle, value)` assigns without running callbacks."""
         for name, handle in self.sampler_handles.items():
             set_value(handle, getattr(config, name))
+
+
+def is_number(value) -> bool:
+    """Whether a GUI value is a finite number (a cleared or garbled number box sends None or text)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value and abs(value) != float("inf")

@@ -20,8 +20,8 @@ from ..samplers import SamplerConfig, Step
 
 PHASE_LABELS = {
     "prior": "initial noise x_T",
-    "corrector": "PC step (corrector)",
-    "predictor": "PC step (predictor)",
+    "corrector": "corrector step",
+    "predictor": "predictor step",
     "final-corrector": "final correction",
     "final-predictor": "final prediction",
     "ode": "ODE step",
@@ -192,12 +192,16 @@ def score_recording(rec: Recording, truth: ShapeTruth, frames: np.ndarray, curve
 
 def format_scores(name: str, s: RunScores) -> str:
     """Markdown table of per-sample SCD / PA / CA, then QDS and WQDS."""
-    rows = [f"**{name}** — best sample ★ (lowest SCD)", "", "| sample | SCD | PA | CA |", "|---|---|---|---|"]
+    several = len(s.scd) > 1
+    rows = [f"**{name}**" + (" — best sample ★ (lowest SCD)" if several else ""), "",
+            "| sample | SCD | PA | CA |", "|---|---|---|---|"]
     for k in range(len(s.scd)):
-        star = " ★" if k == s.best else ""
+        star = " ★" if several and k == s.best else ""
         rows.append(f"| {k}{star} | {s.scd[k]:.4f} | {100 * s.pa[k]:.0f}% | {100 * s.ca[k]:.0f}% |")
     # QDS / WQDS are ~1e-5 .. 1e-4 (the paper reports them scaled): scientific notation keeps them readable.
-    rows += ["", f"QDS = {_fmt_sci(s.qds)} · WQDS = {_fmt_sci(s.wqds)} (across the {len(s.scd)} samples)"]
+    n = len(s.scd)
+    across = f"across the {n} samples" if n > 1 else "need 2 samples or more"
+    rows += ["", f"QDS = {_fmt_sci(s.qds)} · WQDS = {_fmt_sci(s.wqds)} ({across})"]
     return "\n".join(rows)
 
 

@@ -12,17 +12,22 @@ import viser
 from ..data.process import ShapeRecord
 from ..samplers import SamplerConfig
 from .address import check_serve_address
+from .links import LinkState, Links
 from .recorder import Recorder
 from .resources import Resources, load_resources
 from .session import Session
+from .stills import Stills
 
 
 class Viewer:
     """A running viewer: the viser server, the shared Resources, and a Session per connected client."""
 
-    def __init__(self, server: viser.ViserServer, res: Resources):
+    def __init__(self, server: viser.ViserServer, res: Resources, start: LinkState | None = None):
         self.server = server
         self.res = res
+        self.start = start or LinkState()  # what each tab opens with (the CLI's flags; the URL's on top)
+        self.links: dict[int, Links] = {}
+        self.stills: dict[int, Stills] = {}  # the Stills folder of each client's session
         self.sessions: dict[int, Session] = {}
         self.recorders: dict[int, Recorder] = {}  # the Record folder of each client's session
         self._lock = threading.Lock()
@@ -35,12 +40,18 @@ class Viewer:
             with self._lock:
                 self.sessions[client.client_id] = session
                 self.recorders[client.client_id] = recorder
+            links, stills = Links(session, self.start), Stills(session)
+            with self._lock:
+                self.links[client.client_id] = links
+                self.stills[client.client_id] = stills
 
         @server.on_client_disconnect
         def _(client: viser.ClientHandle) -> None:
             with self._lock:
                 session = self.sessions.pop(client.client_id, None)
                 self.recorders.pop(client.client_id, None)
+                self.links.pop(client.client_id, None)
+                self.stills.pop(client.client_id, None)
             if session is not None:
                 session.close()
 
@@ -75,10 +86,10 @@ class Viewer:
         self.server.stop()
 
 
-def start_viewer(res: Resources, host: str = "127.0.0.1", port: int = 8080) -> Viewer:
-    """Serve `res` on host:port, or the next free port (said in the terminal)."""
+def start_viewer(res: Resources, host: str = "127.0.0.1", port: int = 8080, start: LinkState | None = None) -> Viewer:
+    """Serve `res` on host:port, or the next free port (said in the terminal); each tab opens with `start`."""
     server = viser.ViserServer(host=host, port=port, label="Score-PA viewer", verbose=False)
-    viewer = Viewer(server, res)
+    viewer = Viewer(server, res, start)
     if port != 0 and server.get_port() != port:
         print(f"port {port} is in use; using port {server.get_port()} instead", flush=True)
     return viewer
@@ -97,6 +108,7 @@ def run_viewer(
     shapes: Sequence[ShapeRecord] | None = None,
     allow_remote: bool = False,
     sampler: SamplerConfig | None = None,
+    start: LinkState | None = None,
 ) -> Viewer:
     """Serve the interactive viewer for a category's test split; prints the URL to open.
 
@@ -105,7 +117,8 @@ def run_viewer(
     max_fps: most frames a second streamed to each browser. block: serve until Ctrl-C (else return the
     running Viewer). shapes: records to show instead of a file (scripts and tests). allow_remote:
     permit a host other than loopback (see `address.check_serve_address`). sampler: the knobs each
-    tab starts from (default: SamplerConfig.for_category(category)).
+    tab starts from (default: SamplerConfig.for_category(category)). start: the shape, seed, K, compare
+    and autostart each tab opens with (links.LinkState; a link's query string goes on top).
     Raises ValueError for a bad host, port or max_fps before anything is loaded; DatasetError /
     CheckpointError (ValueError subclasses) with a clear message on bad inputs.
     """
@@ -116,7 +129,7 @@ def run_viewer(
         print(warning, flush=True)
     res = load_resources(category, checkpoint, data, bglobal_checkpoint, shapes, samples=samples, max_fps=max_fps,
                          sampler=sampler)
-    viewer = start_viewer(res, host, port)
+    viewer = start_viewer(res, host, port, start)
     print(f"Score-PA viewer ({category}, {len(res.shapes)} test shapes): open {viewer.url}", flush=True)
     if not block:
         return viewer

@@ -34,7 +34,8 @@ import viser
 from ..samplers import SamplerConfig
 from .charts import Charts
 from .controls import wire_controls
-from .panels import KNOBS, SEED_MAX, Panels
+from .pacing import HOLD_S, paced_frames
+from .panels import KNOBS, SEED_MAX, Panels, is_number
 from .recording import Cancelled, Recording, RunScores, curve_frames
 from .resources import PreparedShape, Resources, prepare_shape
 from .runs import Job, Run, RunResult, score_run
@@ -65,6 +66,7 @@ class Session:
         self.scores: list[RunScores] = []
         self.state = "idle"  # idle | sampling | metrics | done | stopped | error
         self.frame = 0
+        self.revealed = False  # whether the final metrics are on show (only at a scored run's last frame)
         self.stats: dict[str, float] = {}
         self.notices: list[tuple[str, str]] = []
 
@@ -77,6 +79,9 @@ class Session:
                              has_meshes=has_meshes, has_bglobal=res.bglobal is not None)
         self.stage = Stage(target, self.panels)
         self.charts = Charts(target.gui, self.panels)
+        # Every number's value at start and its last valid one: what a garbled entry falls back to.
+        self._initial = {key: h.value for key, h in self.panels.number_handles().items()}
+        self._good: dict[str, float] = {}
         wire_controls(self)
         self.load_shape(0)
 
@@ -191,7 +196,19 @@ class Session:
                 total = max(r.x.shape[0] for r in recs) - 1
                 p.gui_progress.value = 100.0 * frame / max(total, 1)
                 self._set_quietly(p.gui_timeline, frame)
+                self._reveal(bool(self.scores) and frame >= self.frames - 1)
             self.frame = frame
+
+    def _reveal(self, on: bool) -> None:
+        """Show the final metrics (labels, best marker, table, charts) or hide them until the end is reached."""
+        if on == self.revealed:
+            return
+        self.revealed = on
+        if on:
+            self._show_scores(self.scores[0].curve_frames)
+        else:
+            self.stage.unmark_scores()
+            self.charts.reset(waiting=bool(self.scores))
 
     def random_shape(self) -> None:
         """Load a test shape other than the current one, at random."""
@@ -218,6 +235,7 @@ class Session:
                 self.stage.build_refs()
                 if self.recordings:
                     self.stage.ensure_lanes(len(self.stage.lanes[0]), tuple(r.name for r in self.recordings))
+                self.revealed = False  # new nodes carry plain labels: show_frame marks them again at the end
         self.show_frame(self.frame)
 
     def resize_traces(self, trace_len: int) -> None:
@@ -233,11 +251,15 @@ class Session:
                 return
             if not self.recordings or self.sampling or self.busy:
                 return
-            if self.frame >= self.frames - 1:
-                self.show_frame(0)
-            self.panels.gui_play.label = "Pause"
-            self.panels.gui_play.icon = viser.Icon.PLAYER_PAUSE
-            self._player.start(self._play)
+            self._start_player(0 if self.frame >= self.frames - 1 else self.frame)
+
+    def _start_player(self, frame: int) -> None:
+        """Play the timeline back from `frame` (callers hold _control)."""
+        self._player.stop()
+        self.show_frame(frame)
+        self.panels.gui_play.label = "Pause"
+        self.panels.gui_play.icon = viser.Icon.PLAYER_PAUSE
+        self._player.start(self._play)
 
     # -- tasks over a finished run (recorder.py) ---------------------------------------------------
     def run_task(self, fn, name: str = "record") -> bool:
@@ -285,8 +307,8 @@ class Session:
                 self.stage.show_shape(self.shape)
                 self.stage.ensure_lanes(recs[0].x.shape[1], tuple(r.name for r in recs))
                 self.recordings, self.scores = recs, scores
-                if scores:
-                    self._show_scores(scores[0].curve_frames)
+                self.revealed = False
+                self._reveal(False)
                 self._prepare_timeline(running=False)
         self.show_frame(other.frame)
 
@@ -329,6 +351,7 @@ class Session:
         run = Run(job, self.res.model)
         with self._draw:
             self.recordings, self.scores = run.recordings, []
+            self._reveal(False)
             self._prepare_timeline(running=True)
         total = run.total
         self._set_status(f"sampling — {total} updates × {job.k} samples")
@@ -364,7 +387,9 @@ class Session:
             return
         with self._draw:
             self.scores = scores
-            self._show_scores(frames)
+            self.revealed = False
+            # With autoplay the playback reveals them at its end; without, the run stands at its end now.
+            self._reveal(not self.panels.gui_autoplay.value and self.frame >= self.frames - 1)
         self.stats["metrics_seconds"] = time.perf_counter() - metrics_start
         self.state = "done"
         self._set_status(f"done — {updates} updates in {elapsed:.1f} s "
@@ -375,6 +400,16 @@ class Session:
             if self.closed:
                 return
             self._prepare_timeline(running=False)
+            if self.state == "done" and self.panels.gui_record_status.content.startswith("Sample first"):
+                self.panels.gui_record_status.content = "Ready: record this run."
+        # Play the finished run back at a watchable pace. Never wait for _control here: whoever holds it
+        # may be joining this thread; if it is taken, a new run or a stop is on its way anyway.
+        if self.state == "done" and self.panels.gui_autoplay.value and self._control.acquire(blocking=False):
+            try:
+                if not self._worker.cancel.is_set() and not self.closed and self.frames > 1:
+                    self._start_player(0)
+            finally:
+                self._control.release()
 
     def _show_scores(self, frames: np.ndarray) -> None:
         """Per-sample labels, the best-sample outline, the metrics table and the two charts."""
@@ -396,26 +431,30 @@ class Session:
 
     # -- replay ----------------------------------------------------------------------------------
     def _play(self, cancel: threading.Event) -> None:
+        """Advance the timeline in real time: the whole run takes the Playback length, paced as chosen."""
+        p = self.panels
+        rec = max(self.recordings, key=lambda r: r.n_frames)
+        sigma, phase, n = rec.sigma[: rec.n_frames], rec.phase[: rec.n_frames], self.frames
+        grid = np.linspace(0.0, 1.0, 1001)
         interval = 1.0 / max(self.res.max_fps, 1e-3)
+        # Start where the timeline stands: the first playback position that shows this frame or a later one.
+        pace = p.gui_pace.value
+        position = float(grid[min(np.searchsorted(paced_frames(sigma, phase, grid, pace), self.frame), 1000)])
         last = time.perf_counter()
-        carry = 0.0
         while not cancel.wait(interval):
             now = time.perf_counter()
-            carry += float(self.panels.gui_speed.value) * (now - last)
+            position += (now - last) / max(float(p.gui_speed.value), 1e-3)
             last = now
-            advance = int(carry)  # faster than the frame rate: skip frames, keep the speed
-            if advance < 1:
-                continue
-            carry -= advance
-            frame = self.frame + advance
-            if frame > self.frames - 1:
-                if not self.panels.gui_loop.value:
-                    self.show_frame(self.frames - 1)
+            if position >= 1.0:
+                self.show_frame(n - 1)
+                if cancel.wait(HOLD_S) or not p.gui_loop.value:
                     break
-                frame = 0
-            self.show_frame(frame)
-        self.panels.gui_play.label = "Play"
-        self.panels.gui_play.icon = viser.Icon.PLAYER_PLAY
+                position, last, pace = 0.0, time.perf_counter(), p.gui_pace.value
+            frame = int(paced_frames(sigma, phase, np.array([position]), pace)[0])
+            if frame != self.frame:
+                self.show_frame(frame)
+        p.gui_play.label = "Play"
+        p.gui_play.icon = viser.Icon.PLAYER_PLAY
 
     # -- thread control (callers hold _control) ---------------------------------------------------
     def _stop_threads(self) -> None:
@@ -439,9 +478,20 @@ class Session:
     def clamped(self, key: str, handle: viser.GuiInputHandle):
         """The handle's value clamped to its KNOBS range; tells the user when it had to change."""
         knob = KNOBS[key]
+        if not is_number(handle.value):  # a cleared or garbled box ("abc"): back to the last good value
+            value = self._good.get(key, self._initial.get(key, knob.lo))
+            self._set_quietly(handle, value)
+            self.notify(f"{knob.label} must be a number", f"got {handle_text(handle)}; using {value}.")
+            return value
         value, changed = knob.clamp(handle.value)
+        self._good[key] = value
         if changed:
             self._set_quietly(handle, value)
             lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
             self.notify(f"{knob.label} out of range", f"{knob.label} must be in [{lo}, {hi}]; using {value}.")
         return value
+
+
+def handle_text(handle) -> str:
+    value = handle.value
+    return "an empty box" if value is None or value == "" else repr(value)

@@ -203,14 +203,23 @@ class Stage:
             node.set_arrows(None if vectors is None else pose7[k, :, :3], None if vectors is None else vectors[k])
 
     def mark_scores(self, scores: list[RunScores]) -> None:
-        """Each sample's SCD / PA / CA in its label, and a gold outline under each row's best sample."""
+        """Each sample's SCD / PA / CA in its label, and a gold outline under each row's best sample (K > 1)."""
         for l, (s, lane) in enumerate(zip(scores, self.lanes)):
+            several = len(lane) > 1  # a best of one is no information
             for k, nodes in enumerate(lane):
-                star = "★ best · " if k == s.best else ""
+                star = "★ best · " if several and k == s.best else ""
                 nodes.label.text = (f"{star}{self.sample_label(l, k)}\n"
                                     f"SCD {s.scd[k]:.4f}\nPA {100 * s.pa[k]:.0f}% · CA {100 * s.ca[k]:.0f}%")
             self._best[l].points = sc.best_marker_points(l, s.best, self.shape.ground_y)
-            self._best[l].visible = True
+            self._best[l].visible = several
+
+    def unmark_scores(self) -> None:
+        """Plain sample labels and no best marker (the final metrics are not on show)."""
+        for l, lane in enumerate(self.lanes):
+            for k, nodes in enumerate(lane):
+                nodes.label.text = self.sample_label(l, k)
+        for marker in self._best:
+            marker.visible = False
 
     def remove(self) -> None:
         """Remove every node this stage drew."""

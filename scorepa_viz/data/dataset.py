@@ -7,11 +7,11 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
+from ..constants import INSTANCE_DIM
 from ..geometry import pose7_to_pose6
 from .h5format import ShapeFile
 from .process import MAX_PARTS, ShapeRecord, symmetry_of
 
-INSTANCE_DIM = 20
 
 
 @dataclass

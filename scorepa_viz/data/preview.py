@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..palette import part_colors as palette_colors
 from .process import ShapeRecord, assembled_points
 
@@ -55,6 +56,7 @@ def render_grid(records: list[ShapeRecord], out: str | Path, cols: int = 4, size
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=90)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
     return out

@@ -20,10 +20,11 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from ..constants import MAX_PARTS
+
 NUM_POINTS = 1000
 CONTACT_SQ_THRESHOLD = 1e-3
 GEO_EXTENT_TOLERANCE = 0.10
-MAX_PARTS = 20
 SYM_THRESHOLD = 0.025  # DGL: mirror distance over the sum of the two clouds' maximum radii
 # Points of a part mesh for its symmetry test: with 1000 random surface points the sampling noise
 # alone puts a perfectly symmetric box at ~0.03, over the threshold; at 5000 it is ~0.014.

@@ -1,0 +1,194 @@
+"""A run you can watch: playback paced in log σ(t), metrics revealed at the end, and the viewer bugs of issue 16.
+
+Pacing is checked on a real FPC schedule's σ(t); the session behaviour on a server-level session
+with the tiny model (see test_app_server.py), so each test takes a second or two.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import torch
+import viser
+
+from scorepa_viz.app import Session
+from scorepa_viz.app.pacing import FINAL_SHARE, PACES, paced_frames, video_frames
+from scorepa_viz.app.recording import PHASE_LABELS, RunScores, format_scores
+from scorepa_viz.samplers import SamplerConfig
+from scorepa_viz.sde import VESDE
+
+from test_app_server import click, small_run, tiny_resources
+
+
+def fpc_schedule(steps: int = 250, final: int = 50) -> tuple[np.ndarray, list[str]]:
+    """σ(t) and phase of each recorded frame of a default FPC run (frame 0 the prior), as the sampler yields them."""
+    cfg = SamplerConfig(steps=steps, final_corrector_steps=final)
+    t = np.linspace(cfg.t0, cfg.eps, steps)
+    sigma_k = VESDE().marginal_std(torch.tensor(t, dtype=torch.float64)).numpy()
+    sigma, phase = [sigma_k[0]], ["prior"]
+    for k in range(steps - 1):
+        sigma += [sigma_k[k], sigma_k[k + 1]]
+        phase += ["corrector", "predictor"]
+    sigma += [sigma_k[-1]] * (final + 1)
+    phase += ["final-corrector"] * final + ["final-predictor"]
+    assert len(sigma) == cfg.num_updates() + 1
+    return np.asarray(sigma), phase
+
+
+@pytest.fixture(scope="module")
+def server():
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture
+def session(server):
+    s = Session(server, tiny_resources())
+    yield s
+    s.close()
+
+
+def run_to_end(session: Session, **kw) -> None:
+    small_run(session, **kw)
+    click(session.panels.gui_sample)
+    assert session.wait(30) and session.state == "done"
+
+
+# -- pacing ----------------------------------------------------------------------------------------
+def test_log_sigma_pace_spends_the_playback_where_the_shape_forms():
+    sigma, phase = fpc_schedule()
+    f = np.linspace(0, 1, 1001)
+    by_updates = paced_frames(sigma, phase, f, "updates")
+    by_log = paced_frames(sigma, phase, f, PACES[0])
+    # Linear in updates, ~80 % of the time is spent at σ > 0.5; evenly in log σ, well under 60 %.
+    assert (sigma[by_updates] > 0.5).mean() > 0.75
+    assert (sigma[by_log] > 0.5).mean() < 0.6
+    # Equal time per decade of σ before the final stage: as long for 10 > σ >= 1 as for 1 > σ >= 0.1.
+    main = np.array([p not in ("final-corrector", "final-predictor") for p in phase])[by_log]
+    shown = sigma[by_log][main]
+    upper, lower = ((shown >= 1) & (shown < 10)).mean(), ((shown >= 0.1) & (shown < 1)).mean()
+    assert upper > 0.3 and lower == pytest.approx(upper, abs=0.03)
+
+
+def test_the_final_correctors_get_a_short_fixed_share_and_the_ends_are_the_run_ends():
+    sigma, phase = fpc_schedule()
+    f = np.linspace(0, 1, 2001)
+    frames = paced_frames(sigma, phase, f)
+    final = np.array([phase[i] in ("final-corrector", "final-predictor") for i in frames])
+    assert final.mean() == pytest.approx(FINAL_SHARE, abs=0.01)
+    assert frames[0] == 0 and frames[-1] == len(sigma) - 1
+    assert np.all(np.diff(frames) >= 0)
+
+
+def test_video_frames_follow_the_pace_and_refuse_fewer_than_two():
+    sigma, phase = fpc_schedule(40, 10)
+    frames = video_frames(sigma, phase, 300)
+    assert len(frames) == 300 and frames[0] == 0 and frames[-1] == len(sigma) - 1
+    with pytest.raises(ValueError):
+        video_frames(sigma, phase, 1)
+    with pytest.raises(ValueError):
+        paced_frames(sigma, phase, np.array([0.5]), "seconds")
+
+
+# -- playback in the session -----------------------------------------------------------------------
+def test_a_finished_run_plays_back_by_itself_for_the_chosen_length(session):
+    p = session.panels
+    assert p.gui_autoplay.value and p.gui_speed.value == 10.0 and "(s)" in p.gui_speed.label
+    p.gui_speed.value = 1.0
+    p.gui_loop.value = False
+    run_to_end(session, steps=30, final=5)
+    time.sleep(0.05)
+    assert session.playing
+    seen = set()
+    start = time.perf_counter()
+    while session.playing and time.perf_counter() - start < 8:
+        seen.add(session.frame)
+        time.sleep(0.02)
+    took = time.perf_counter() - start
+    assert 0.8 < took < 4.0  # 1 s of playback, then the hold on the result
+    assert 0 in seen or min(seen) < 5
+    assert session.frame == session.frames - 1
+
+
+def test_final_metrics_show_only_at_the_end_of_the_run(session):
+    p = session.panels
+    p.gui_autoplay.value = False
+    run_to_end(session, k=3)
+    best = session.scores[0].best
+    assert "★ best" in session.stage.lanes[0][best].label.text and "SCD" in p.gui_metrics.content
+    session.show_frame(2)
+    assert all("SCD" not in n.label.text for n in session.stage.lanes[0])
+    assert "SCD 0" not in p.gui_metrics.content and "|" not in p.gui_metrics.content
+    assert not session.stage._best[0].visible and not p.gui_scd_plot.visible
+    session.show_frame(session.frames - 1)
+    assert "★ best" in session.stage.lanes[0][best].label.text and session.stage._best[0].visible
+    assert "QDS" in p.gui_metrics.content and p.gui_scd_plot.visible
+
+
+def test_switching_draw_as_keeps_the_labels_and_the_best_marker(session):
+    session.panels.gui_autoplay.value = False
+    run_to_end(session, k=3)
+    session.panels.gui_draw_as.value = "point clouds"
+    best = session.scores[0].best
+    assert "★ best" in session.stage.lanes[0][best].label.text
+    assert session.stage._best[0].visible
+
+
+def test_stop_clears_the_previous_runs_metrics(session):
+    p = session.panels
+    p.gui_autoplay.value = False
+    run_to_end(session, k=2)
+    assert "QDS" in p.gui_metrics.content
+    p.gui_steps.value = 2000
+    click(p.gui_sample)
+    time.sleep(0.2)
+    click(p.gui_stop)
+    assert session.state == "stopped"
+    assert "QDS" not in p.gui_metrics.content and "SCD" not in p.gui_metrics.content
+    assert not p.gui_scd_plot.visible
+
+
+def test_a_garbled_number_falls_back_to_the_last_good_value(session):
+    p = session.panels
+    p.gui_snr.value = 0.3
+    p.gui_snr.value = None  # what a browser sends for "abc" typed into a number box
+    assert p.gui_snr.value == pytest.approx(0.3)
+    assert any("must be a number" in title for title, _ in session.notices)
+    p.gui_steps.value = "abc"
+    assert p.gui_steps.value == 250
+    assert p.sampler_config().snr == pytest.approx(0.3)
+
+
+# -- wording -----------------------------------------------------------------------------------------
+def test_labels_name_the_paper_symbols_in_plain_words_and_carry_hints(session):
+    p = session.panels
+    assert p.gui_steps.label == "N: time steps"
+    assert p.gui_snr.label == "r: Langevin step-size ratio (snr)"
+    assert p.gui_decay.label == "d: noise-decay power"
+    for h in (p.gui_steps, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr, p.gui_k,
+              p.gui_sampler):
+        assert h.hint, h.label
+    assert "0.01" in p.gui_metrics_help.hint and "PA" in p.gui_metrics_help.hint
+    for h in (p.gui_steps, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr):
+        assert isinstance(h, viser.GuiSliderHandle), h.label
+    assert p.gui_traces.value is False  # trajectories off by default
+
+
+def test_compare_readout_does_not_repeat_the_sampler_name():
+    assert not any("PC" in label for label in PHASE_LABELS.values())
+
+
+def test_one_sample_gets_no_best_star_and_no_plural():
+    s = RunScores(np.array([0.01]), np.array([1.0]), np.array([1.0]), float("nan"), float("nan"), 0)
+    text = format_scores("FPC", s)
+    assert "★" not in text and "1 samples" not in text
+
+
+def test_record_status_no_longer_says_sample_first_after_a_run(session):
+    session.panels.gui_autoplay.value = False
+    assert session.panels.gui_record_status.content.startswith("Sample first")
+    run_to_end(session)
+    assert not session.panels.gui_record_status.content.startswith("Sample first")
