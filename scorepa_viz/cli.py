@@ -40,6 +40,7 @@ from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .constants import MAX_SAMPLES, Category
 from .data.dgl import DGLError, iter_dgl_split, read_shape_ids
 from .data.generate import generate_record
+from .data.synthetic import families
 from .data.h5format import DatasetError, ShapeFile, write_shapes
 from .data.mesh_import import import_mesh_files, unit_scale
 from .data.preview import render_grid
@@ -133,7 +134,8 @@ class View:
 
 # -- data ----------------------------------------------------------------------------------------
 def data_generate(category: Category, out: Path, split: str = "train", num: int = 6000, seed: int = 0,
-                  workers: int = 1) -> None:
+                  workers: int = 1, exclude_families: tuple[str, ...] = (), only_families: tuple[str, ...] = ()
+                  ) -> None:
     """Generate synthetic PartNet-like shapes into an HDF5 file, with a progress bar.
 
     Args:
@@ -143,22 +145,37 @@ def data_generate(category: Category, out: Path, split: str = "train", num: int 
         num: number of shapes.
         seed: split seed; shape i depends only on (seed, i).
         workers: processes generating in parallel.
+        exclude_families: leave these families out (e.g. shell folding), for a held-out-family check.
+        only_families: generate only these families (the held-out test set of such a check).
     """
     if num < 1:
         raise UserError(f"--num must be >= 1, got {num}")
+    if exclude_families and only_families:
+        raise UserError("pass --exclude-families or --only-families, not both")
+    try:
+        exclude = tuple(exclude_families)
+        if only_families:
+            families(category, exclude=only_families)  # names checked
+            exclude = tuple(f for f in families(category) if f not in only_families)
+        if not families(category, exclude=exclude):
+            raise UserError(f"no {category} family is left to generate")
+    except ValueError as e:
+        raise UserError(str(e)) from None
     check_output_path(out)  # before the work: a full or read-only disk must not cost the whole run
 
     def records():
         if workers <= 1:
             for i in range(num):
-                yield generate_record(category, seed, i)
+                yield generate_record(category, seed, i, exclude_families=exclude)
             return
         with mp.get_context("fork").Pool(workers) as pool:
-            yield from pool.imap(partial(generate_record, category, seed), range(num), chunksize=8)
+            yield from pool.imap(partial(generate_record, category, seed, exclude_families=exclude), range(num),
+                                 chunksize=8)
 
     bar = tqdm(records(), total=num, desc=f"generate {category}/{split}")
     n = write_shapes(out, bar, category=category, split=split,
-                     attrs={"generator": "scorepa_viz.data.synthetic", "seed": seed, "num": num})
+                     attrs={"generator": "scorepa_viz.data.synthetic", "seed": seed, "num": num,
+                            "excluded_families": ",".join(exclude)})
     print(f"wrote {n} {category} shapes to {out}")
 
 

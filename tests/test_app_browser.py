@@ -20,8 +20,14 @@ from scorepa_viz.samplers import SamplerConfig
 from test_app_server import tiny_resources
 
 
+def number_box(page, label: str):
+    """The number box of a control: a number input's own, or the one beside a slider (the label names the slider)."""
+    row = page.locator(".mantine-Flex-root", has=page.get_by_text(label, exact=True)).last
+    return row.locator("input:not([type=hidden])").first
+
+
 def type_number(page, label: str, value: str) -> None:
-    field = page.get_by_label(label, exact=True)
+    field = number_box(page, label)
     field.fill(value)
     field.press("Enter")
 
@@ -65,8 +71,9 @@ def test_sample_in_the_browser_animates_and_typed_knobs_reach_the_server(browser
     page = open_viewer(browser, viewer)
     try:
         session = viewer.wait_for_session()
-        type_number(page, "N steps", "12")
-        type_number(page, "C_F final correctors", "4")
+        session.panels.gui_autoplay.value = False  # this test scrubs the timeline itself
+        type_number(page, "N: time steps", "12")
+        type_number(page, "C_F: final correctors", "4")
         wait_until(lambda: session.panels.gui_steps.value == 12 and session.panels.gui_final_corrector_steps.value == 4)
 
         page.get_by_role("button", name="Sample").click()
@@ -85,9 +92,46 @@ def test_each_tab_gets_its_own_session(browser, viewer):
     pages = [open_viewer(browser, viewer), open_viewer(browser, viewer)]
     try:
         wait_until(lambda: len(viewer.sessions) == 2)
-        type_number(pages[1], "N steps", "9")
+        type_number(pages[1], "N: time steps", "9")
         steps = lambda: sorted(s.panels.gui_steps.value for s in viewer.sessions.values())  # noqa: E731
         wait_until(lambda: steps() == [9, 250])  # one tab changed, the other kept its own value
     finally:
         for page in pages:
             page.close()
+
+
+def test_a_finished_run_plays_back_and_shows_its_metrics_only_at_the_end(browser, viewer):
+    from scorepa_viz.app.charts import WAITING
+
+    page = open_viewer(browser, viewer)
+    try:
+        session = viewer.wait_for_session()
+        p = session.panels
+        p.gui_steps.value, p.gui_final_corrector_steps.value, p.gui_k.value = 20, 4, 2
+        p.gui_speed.value, p.gui_loop.value = 3.0, False
+        page.get_by_role("button", name="Sample").click()
+        page.get_by_text(WAITING).wait_for(timeout=TIMEOUT_MS)  # playing back: the metrics wait
+        assert session.playing and session.frame < session.frames - 1
+        assert page.get_by_text("QDS =", exact=False).count() == 0
+        page.get_by_text("QDS =", exact=False).wait_for(timeout=TIMEOUT_MS)  # the end reached
+        assert session.frame == session.frames - 1
+        page.get_by_text("★ best", exact=False).first.wait_for(timeout=TIMEOUT_MS)
+    finally:
+        page.close()
+
+
+def test_a_garbled_number_is_shown_again_as_the_value_that_runs(browser, viewer):
+    page = open_viewer(browser, viewer)
+    try:
+        session = viewer.wait_for_session()
+        session.panels.gui_steps.value, session.panels.gui_autoplay.value = 8, False
+        r = session.panels.gui_snr.value
+        field = number_box(page, "r: Langevin step-size ratio (snr)")
+        field.fill("abc")
+        field.press("Enter")
+        page.get_by_role("button", name="Sample").click()
+        wait_until(lambda: session.state == "done")
+        assert session.recordings[0].config.snr == r
+        wait_until(lambda: field.input_value() != "" and float(field.input_value()) == r)
+    finally:
+        page.close()

@@ -278,12 +278,16 @@ def test_switching_to_point_clouds_redraws_the_run(session):
 def test_score_arrows_and_traces_follow_the_frame(session):
     small_run(session)
     session.panels.gui_arrows.value = True
+    session.panels.gui_traces.value = True  # off by default
     click(session.panels.gui_sample)
     session.wait(30)
     nodes = session.stage.lanes[0][0]
-    session.show_frame(4)
-    assert nodes.arrows.visible and nodes.trace.visible
+    session.show_frame(4)  # σ ≈ 1.9: arrows, but no trail yet (the parts still fly across the view)
+    assert nodes.arrows.visible and not nodes.trace.visible
     np.testing.assert_allclose(nodes.arrows.points[:, 0], session.recordings[0].pose7(4)[0, :, :3], atol=1e-5)
+    last = session.frames - 1  # σ small: a short trail
+    session.show_frame(last)
+    assert nodes.trace.visible and session.recordings[0].sigma[last] < 0.5
     session.show_frame(0)  # the prior draw has no score and no past
     assert not nodes.arrows.visible and not nodes.trace.visible
 

@@ -216,6 +216,11 @@ def build_cases(w: World) -> dict[str, Case]:
         "eval --shapes 0": Case(["eval", "--category", "chair", "--shapes", "0"], "--shapes"),
         "eval --shapes -1": Case(["eval", "--category", "chair", "--shapes", "-1"], "--shapes"),
         "eval --threads -1": Case(["eval", "--category", "chair", "--threads", "-1"], "--threads"),
+        "record --chromium not a chromium": Case(["record", "--category", "chair", "--out", r / "c1.mp4",
+                                                  "--chromium", "/bin/true"], "not a chromium", absent=[r / "c1.mp4"]),
+        "record --chromium not executable": Case(["record", "--category", "chair", "--out", r / "c2.mp4",
+                                                  "--chromium", r], "not an executable",
+                                                 absent=[r / "c2.mp4"]),
     }
     eval_tiny = ["eval", "--category", "chair", "--checkpoint", ckpt, "--data", good, "--shapes", "1", "--samples", "1"]
     feat = r / "feat" / "chair.safetensors"
@@ -366,7 +371,8 @@ CLI_CASES = ["view --port 70000", "view --port -1", "view --host 8.8.8.8", "view
              "replay on a port in use", "eval --shapes 0", "eval --shapes -1", "eval --threads -1",
              "h5 string-dtype part_poses", "h5 a non-group key", "h5 clouds of 0 points",
              "convert-dgl corrupt pickle --trust-pickle", "checkpoint feat_len 60000",
-             "train --resume from a B-Global state", "train --resume from a table run"]
+             "train --resume from a B-Global state", "train --resume from a table run",
+             "record --chromium not a chromium", "record --chromium not executable"]
 DISK_CASES = ["train --out on a full disk", "train --out on a read-only disk", "data generate onto a full disk",
               "data generate onto a read-only disk", "eval --json onto a read-only disk", "export-official onto a full disk"]
 SIGNAL_CASES = ["data generate, SIGINT", "data generate --workers 2, SIGTERM", "convert-dgl, SIGTERM",
@@ -394,8 +400,7 @@ def test_a_bad_input_is_refused_in_one_line(ran, name):
 @pytest.mark.parametrize("name", DISK_CASES)
 def test_an_unwritable_destination_is_refused_before_the_work(ran, name):
     res = check_case(ran, name)
-    if not name.startswith("eval"):  # eval's check before the work is evaluate.check_outputs (below)
-        assert res["seconds"] < 30, "refused only after the work"
+    assert res["seconds"] < 30, "refused only after the work"
 
 
 @pytest.mark.parametrize("name", SIGNAL_CASES)

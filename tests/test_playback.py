@@ -109,7 +109,7 @@ def test_a_finished_run_plays_back_by_itself_for_the_chosen_length(session):
         time.sleep(0.02)
     took = time.perf_counter() - start
     assert 0.8 < took < 4.0  # 1 s of playback, then the hold on the result
-    assert 0 in seen or min(seen) < 5
+    assert min(seen) < session.frames // 3 and len(seen) > 5  # from the start, through the run
     assert session.frame == session.frames - 1
 
 
@@ -147,19 +147,8 @@ def test_stop_clears_the_previous_runs_metrics(session):
     time.sleep(0.2)
     click(p.gui_stop)
     assert session.state == "stopped"
-    assert "QDS" not in p.gui_metrics.content and "SCD" not in p.gui_metrics.content
+    assert "QDS =" not in p.gui_metrics.content and "| sample |" not in p.gui_metrics.content
     assert not p.gui_scd_plot.visible
-
-
-def test_a_garbled_number_falls_back_to_the_last_good_value(session):
-    p = session.panels
-    p.gui_snr.value = 0.3
-    p.gui_snr.value = None  # what a browser sends for "abc" typed into a number box
-    assert p.gui_snr.value == pytest.approx(0.3)
-    assert any("must be a number" in title for title, _ in session.notices)
-    p.gui_steps.value = "abc"
-    assert p.gui_steps.value == 250
-    assert p.sampler_config().snr == pytest.approx(0.3)
 
 
 # -- wording -----------------------------------------------------------------------------------------
@@ -171,7 +160,7 @@ def test_labels_name_the_paper_symbols_in_plain_words_and_carry_hints(session):
     for h in (p.gui_steps, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr, p.gui_k,
               p.gui_sampler):
         assert h.hint, h.label
-    assert "0.01" in p.gui_metrics_help.hint and "PA" in p.gui_metrics_help.hint
+    assert "PA**: share of parts whose chamfer to the truth is below 0.01" in p.gui_metrics_help.content
     for h in (p.gui_steps, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr):
         assert isinstance(h, viser.GuiSliderHandle), h.label
     assert p.gui_traces.value is False  # trajectories off by default

@@ -19,7 +19,7 @@ import torch
 
 
 def test_each_level_gets_the_frame_nearest_it_on_a_log_scale_the_latest_of_ties():
-    sigma = np.array([25.0, 10.0, 10.0, 3.0, 1.1, 0.9, 0.3, 0.01, 0.01])
+    sigma = np.array([25.0, 10.0, 10.0, 3.0, 1.1, 0.95, 0.3, 0.01, 0.01])
     assert nearest_frames(sigma, [25, 10, 1, 0.2, 0.001]) == [0, 2, 5, 6, 8]
     assert nearest_frames(sigma, [0.001], n_frames=5) == [4]  # only the frames recorded so far
 

@@ -212,3 +212,4 @@ def test_generated_records_leave_excluded_families_out(monkeypatch):
     # Excluding nothing changes nothing: the default split is the same, shape for shape.
     a, b = generate.generate_record("chair", 11, 0), generate.generate_record("chair", 11, 0, exclude_families=())
     assert np.array_equal(a.part_pcs, b.part_pcs) and np.array_equal(a.part_poses, b.part_poses)
+

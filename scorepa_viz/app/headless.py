@@ -9,6 +9,7 @@ API (`Session.sample`), never through its widgets.
 from __future__ import annotations
 
 import os
+import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -31,9 +32,18 @@ CONNECT_TIMEOUT_S = 90.0  # software WebGL on a loaded CPU is slow to start
 
 
 def check_chromium(executable: str = CHROMIUM) -> None:
-    """Raise ValueError (one line) unless the chromium executable exists."""
+    """Raise ValueError (one line) unless `executable` is a chromium: it exists, runs, and says so
+    in `--version` (before any sampling, so a wrong --chromium costs nothing)."""
     if not os.path.exists(executable):
         raise ValueError(f"headless recording needs Debian's chromium at {executable} (apt-get install chromium)")
+    if not os.path.isfile(executable) or not os.access(executable, os.X_OK):
+        raise ValueError(f"--chromium {executable}: not an executable file")
+    try:
+        version = subprocess.run([executable, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError) as e:
+        raise ValueError(f"--chromium {executable}: does not run ({type(e).__name__})") from None
+    if "chrom" not in version.lower():
+        raise ValueError(f"--chromium {executable}: not a chromium (its --version says {version.strip()[:60]!r})")
 
 
 def launch_chromium(playwright, profile_dir: str | os.PathLike, size: tuple[int, int], executable: str = CHROMIUM):
@@ -123,6 +133,7 @@ def record(out: str | os.PathLike | None = None, *, category: str = "chair", sha
 
 def _sample(session: Session, run: dict, progress: bool) -> None:
     """Sample `run` (Session.sample's arguments) to completion, with a progress bar."""
+    session.panels.gui_autoplay.value = False  # the video paces the run itself
     session.sample(**run)
     time.sleep(0.05)
     bar = tqdm(total=None, desc="sampling", unit="update", disable=not progress)

@@ -181,6 +181,8 @@ class Links:
 
     def refresh(self) -> None:
         """Rewrite the link panel for the current settings."""
+        if self.session.closed:
+            return
         query = self.query
         # The probe stores the page's address for the server to read (see the module docstring).
         probe = (f'<img src="data:," alt="" style="display:none" '

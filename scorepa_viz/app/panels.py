@@ -62,14 +62,15 @@ VIEW_KNOBS: dict[str, Knob] = {
 }
 KNOBS: dict[str, Knob] = {**{name: replace(knob, label=SAMPLER_TEXT[name][0]) for name, knob in SAMPLER_KNOBS.items()},
                           **VIEW_KNOBS}
-METRIC_HINT = (
-    "SCD: shape chamfer distance between the assembled and the true point clouds (mean squared "
-    "nearest-point distance, both ways); lower is better. "
-    f"PA: share of parts whose chamfer to the truth is below {PA_THRESHOLD}. "
-    f"CA: share of touching part pairs whose contact points end up closer than {CA_THRESHOLD} (squared). "
-    f"QDS = mean over sample pairs of their SCD, counting only samples with CA > {QDS_TAU}; WQDS weights "
-    "each pair by CA_i CA_j instead: higher means varied and still well connected. "
-    "★: the sample with the lowest SCD.")
+# viser's markdown takes no hint, so the metrics are explained in a folder of their own.
+METRIC_HELP = "\n".join((
+    "- **SCD**: shape chamfer distance between the assembled and the true point clouds (mean squared "
+    "nearest-point distance, both ways); lower is better.",
+    f"- **PA**: share of parts whose chamfer to the truth is below {PA_THRESHOLD}.",
+    f"- **CA**: share of touching part pairs whose contact points end up closer than {CA_THRESHOLD} (squared).",
+    f"- **QDS**: mean SCD between the K samples, counting only samples with CA > {QDS_TAU}; **WQDS** weights "
+    "each pair by CA_i × CA_j instead. Higher: varied and still well connected.",
+    "- **★**: the sample with the lowest SCD."))
 
 
 def sampler_fields() -> list[str]:
@@ -162,7 +163,8 @@ class Panels:
 
         self.metrics_folder = gui.add_folder("Metrics")
         with self.metrics_folder:
-            self.gui_metrics_help = gui.add_markdown("SCD, PA, CA, QDS: hover for what they measure", hint=METRIC_HINT)
+            with gui.add_folder("What the metrics mean", expand_by_default=False):
+                self.gui_metrics_help = gui.add_markdown(METRIC_HELP)
             self.gui_metrics = gui.add_markdown("")
         # uPlot charts (charts.py), re-created when their series change; None until the first run.
         self.gui_scd_plot: viser.GuiUplotHandle | None = None
@@ -191,8 +193,6 @@ class Panels:
         values = {}
         for name, handle in self.sampler_handles.items():
             knob = SAMPLER_KNOBS[name]
-            if not knob.choices and not is_number(handle.value):
-                raise ValueError(f"{KNOBS[name].label} is not a number: {handle.value!r}")
             values[name] = handle.value if knob.choices else int(handle.value) if knob.integer else float(handle.value)
         if sampler is not None:
             values["sampler"] = sampler
@@ -202,8 +202,3 @@ class Panels:
         """Show `config` in the controls; `set_value(handle, value)` assigns without running callbacks."""
         for name, handle in self.sampler_handles.items():
             set_value(handle, getattr(config, name))
-
-
-def is_number(value) -> bool:
-    """Whether a GUI value is a finite number (a cleared or garbled number box sends None or text)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value and abs(value) != float("inf")

@@ -152,8 +152,25 @@ def export_replay(session: Session, out_dir: str | os.PathLike, every: int = 1, 
 
 # -- serving --------------------------------------------------------------------------------------
 class _QuietHandler(SimpleHTTPRequestHandler):
+    """Serves only regular files inside its folder: no listings, and no symlink that leads out of it."""
+
     def log_message(self, format, *args) -> None:  # noqa: A002 (the base class's name)
         pass
+
+    def list_directory(self, path):
+        self.send_error(404, "no listing")
+        return None
+
+    def send_head(self):
+        path = Path(self.translate_path(self.path))
+        if path.is_dir():
+            path = path / "index.html"
+        root = Path(self.directory).resolve()
+        real = path.resolve()
+        if not real.is_relative_to(root) or not real.is_file():
+            self.send_error(404, "not found")
+            return None
+        return super().send_head()
 
 
 def serve_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 0

@@ -29,6 +29,7 @@ POINT_SIZE = 0.018
 TRACE_RGB = np.array([250, 250, 250], dtype=np.float32)  # traces fade into the light background
 BEST_RGB = (235, 170, 20)
 MAX_ARROW = 2.0  # longest score arrow drawn, scene units
+TRAIL_SIGMA = 0.5  # trajectories are drawn only through frames with σ(t) below this (about a part's size)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import viser
 from ..data.process import ShapeRecord
 from ..samplers import SamplerConfig
 from .address import check_serve_address
+from .keys import Keys
 from .links import LinkState, Links
 from .recorder import Recorder
 from .resources import Resources, load_resources
@@ -40,6 +41,7 @@ class Viewer:
             with self._lock:
                 self.sessions[client.client_id] = session
                 self.recorders[client.client_id] = recorder
+            Keys(session)
             links, stills = Links(session, self.start), Stills(session)
             with self._lock:
                 self.links[client.client_id] = links

@@ -35,7 +35,7 @@ from ..samplers import SamplerConfig
 from .charts import Charts
 from .controls import wire_controls
 from .pacing import HOLD_S, paced_frames
-from .panels import KNOBS, SEED_MAX, Panels, is_number
+from .panels import KNOBS, SEED_MAX, Panels
 from .recording import Cancelled, Recording, RunScores, curve_frames
 from .resources import PreparedShape, Resources, prepare_shape
 from .runs import Job, Run, RunResult, score_run
@@ -79,9 +79,6 @@ class Session:
                              has_meshes=has_meshes, has_bglobal=res.bglobal is not None)
         self.stage = Stage(target, self.panels)
         self.charts = Charts(target.gui, self.panels)
-        # Every number's value at start and its last valid one: what a garbled entry falls back to.
-        self._initial = {key: h.value for key, h in self.panels.number_handles().items()}
-        self._good: dict[str, float] = {}
         wire_controls(self)
         self.load_shape(0)
 
@@ -155,6 +152,7 @@ class Session:
             except ValueError as e:
                 self.notify("Invalid sampler settings", str(e), error=True)
                 return
+            self._resend_numbers()
         else:
             p.show_config(config, self._set_quietly)
         for handle, value in ((p.gui_k, k), (p.gui_seed, seed), (p.gui_compare, compare)):
@@ -173,6 +171,20 @@ class Session:
                 self.stage.ensure_lanes(job.k, tuple(name for name, _ in lanes))
             self.state = "sampling"
             self._worker.start(self._run, job)
+
+    def _resend_numbers(self) -> None:
+        """Show every typed-in number's value again in the browser.
+
+        A box the browser could not parse ("abc" typed into r) is left empty there while the server
+        keeps the last value (viser drops the update); a run must not go ahead with a value no one can
+        see. A value is only sent when it changes, hence the nudge and back, in one batch.
+        """
+        with self.target.atomic():
+            for handle in self.panels.number_handles().values():
+                value, hi = handle.value, getattr(handle, "max", None)
+                nudge = value - 1 if hi is not None and value + 1 > hi else value + 1
+                self._set_quietly(handle, type(value)(nudge))
+                self._set_quietly(handle, value)
 
     def stop(self) -> None:
         """Cancel sampling and replay; returns once their threads have ended."""
@@ -478,20 +490,9 @@ class Session:
     def clamped(self, key: str, handle: viser.GuiInputHandle):
         """The handle's value clamped to its KNOBS range; tells the user when it had to change."""
         knob = KNOBS[key]
-        if not is_number(handle.value):  # a cleared or garbled box ("abc"): back to the last good value
-            value = self._good.get(key, self._initial.get(key, knob.lo))
-            self._set_quietly(handle, value)
-            self.notify(f"{knob.label} must be a number", f"got {handle_text(handle)}; using {value}.")
-            return value
         value, changed = knob.clamp(handle.value)
-        self._good[key] = value
         if changed:
             self._set_quietly(handle, value)
             lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
             self.notify(f"{knob.label} out of range", f"{knob.label} must be in [{lo}, {hi}]; using {value}.")
         return value
-
-
-def handle_text(handle) -> str:
-    value = handle.value
-    return "an empty box" if value is None or value == "" else repr(value)

@@ -189,10 +189,12 @@ class Stage:
                    trace_len: int, arrow_scale: float) -> None:
         pose7 = rec.pose7(j, noisy)  # (K, P, 7)
         centres = None
-        if trace_len > 1:
-            # Spread the trace over ~1/8 of the run so it stays visible for any N.
+        if trace_len > 1 and rec.sigma[j] < sc.TRAIL_SIGMA:
+            # Spread the trace over ~1/8 of the run so it stays visible for any N; only the part of it
+            # at small σ: before that the parts fly across the view and a trail is a long straight line.
             stride = max(1, (rec.x.shape[0] - 1) // (8 * trace_len))
             idx = np.arange(j, -1, -stride)[:trace_len][::-1].copy()
+            idx = idx[rec.sigma[idx] < sc.TRAIL_SIGMA]
             centres = (rec.x if noisy else rec.x_mean)[idx, :, :, :3].numpy()  # (L', K, P, 3)
         vectors = None
         if arrow_scale > 0 and j > 0:

@@ -11,6 +11,7 @@ From the viewer: the Stills folder (`Stills`, attached by the viewer to each tab
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import time
@@ -76,8 +77,8 @@ def assembly_camera(lane: int = 0, k: int = 0, centre_y: float = 0.0, aspect: fl
     """(wxyz, position, fov radians) of a 3/4 view of sample k of a row, close enough that its neighbours stay out."""
     target = np.array(sc.sample_offset(lane, k)) + np.array([0.0, centre_y, 0.0])
     fov = math.radians(fov_deg)
-    # A unit-box shape, diagonal ~1.7, fills ~80% of the narrower side of the view.
-    half = 0.5 * 1.7 / 0.8
+    # A unit-box shape (diagonal ~1.7) fills ~60% of the narrower side: room for parts still settling.
+    half = 0.5 * 1.7 / 0.6
     dist = half / math.tan(fov / 2) / min(aspect, 1.0)
     direction = np.array([0.45, 0.4, 1.0])
     position = target + dist * direction / np.linalg.norm(direction)
@@ -95,6 +96,29 @@ def label_panel(pixels: np.ndarray, text: str, sub: str = "") -> Image.Image:
     if sub:
         draw.text((W / 2, H + 29), sub, fill=(110, 110, 110), font=small, anchor="ma")
     return img
+
+
+@contextlib.contextmanager
+def solo(session: Session, lane: int, k: int):
+    """Within the block only sample k of row `lane` is drawn: the other assemblies and every label are hidden.
+
+    The labels are HTML overlays, but the renders do carry them. Visibility is restored afterwards.
+    """
+    stage = session.stage
+    nodes = list(stage.refs.values()) + [n for row in stage.lanes for n in row]
+    keep = stage.lanes[lane][k]
+    before = [(n.frame.visible, n.label.visible) for n in nodes]
+    with session._draw, session.target.atomic():
+        for n in nodes:
+            n.label.visible = False
+            if n is not keep:
+                n.frame.visible = False
+    try:
+        yield
+    finally:
+        with session._draw, session.target.atomic():
+            for n, (frame, label) in zip(nodes, before):
+                n.frame.visible, n.label.visible = frame, label
 
 
 def filmstrip(session: Session, levels: Sequence[float], panel: tuple[int, int] = PANEL, lane: int = 0,
@@ -115,14 +139,17 @@ def filmstrip(session: Session, levels: Sequence[float], panel: tuple[int, int] 
     camera = assembly_camera(lane, k, centre_y=0.0, aspect=W / H)
     frames = nearest_frames(rec.sigma, levels, rec.n_frames)
     panels = []
-    for n, (level, f) in enumerate(zip(levels, frames)):
-        if cancel():
-            raise Cancelled
-        pixels = session.render_frame(f, H, W, camera=camera)
-        step = "initial noise" if f == 0 else f"update {f} of {rec.x.shape[0] - 1}"
-        panels.append(label_panel(pixels, f"σ = {level:g}", f"σ(t) = {rec.sigma[f]:.3g} · {step}"))
-        if on_progress is not None:
-            on_progress(n + 1, len(frames))
+    shown = session.frame
+    with solo(session, lane, k):
+        for n, (level, f) in enumerate(zip(levels, frames)):
+            if cancel():
+                raise Cancelled
+            pixels = session.render_frame(f, H, W, camera=camera)
+            step = "initial noise" if f == 0 else f"update {f} of {rec.x.shape[0] - 1}"
+            panels.append(label_panel(pixels, f"σ = {level:g}", f"σ(t) = {rec.sigma[f]:.3g} · {step}"))
+            if on_progress is not None:
+                on_progress(n + 1, len(frames))
+    session.show_frame(shown)
     strip = Image.new("RGB", (W * len(panels), H + LABEL_H), "white")
     for n, img in enumerate(panels):
         strip.paste(img, (n * W, 0))

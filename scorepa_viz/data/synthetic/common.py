@@ -53,14 +53,16 @@ class _Builder:
         self.soft = soft
         self._parts: list[tuple[trimesh.Trimesh, np.ndarray, str]] = []
         self._keys: dict[int, int] = {}
-        self._rounded: dict[int, trimesh.Trimesh] = {}
+        self._rounded: dict[int, tuple[trimesh.Trimesh, trimesh.Trimesh]] = {}  # id -> (sharp, rounded)
 
     def add(self, template: trimesh.Trimesh, transform: np.ndarray, label: str) -> None:
         if self.soft > 0 and _is_box(template):
+            # Keyed by id, so the sharp box is kept alive with its rounded copy: a freed box's id can
+            # be reused by the next box, which would then get the wrong rounded shape.
             if id(template) not in self._rounded:
                 ext = np.ptp(template.vertices, axis=0)
-                self._rounded[id(template)] = _rounded_box(ext, self.soft * ext.min() / 2)
-            template = self._rounded[id(template)]
+                self._rounded[id(template)] = (template, _rounded_box(ext, self.soft * ext.min() / 2))
+            template = self._rounded[id(template)][1]
         self._keys.setdefault(id(template), len(self._keys))
         self._parts.append((template, np.asarray(transform, float), label))
 
