@@ -8,7 +8,8 @@
 # cosine learning rate follows the fraction of the current budget, so each later stage is a warm
 # restart. The shipped history (generator with part merging, official graph and instance labels,
 # one job at a time with THREADS=2, the default here):
-#   chair: one 44-min run on 4000 shapes; table: one 40-min run on 4000 shapes; lamp: one 15-min
+#   chair: one 44-min run on 4000 shapes, then 40 min more from its weights (train --init
+#   checkpoints/chair.safetensors --optim.lr 5e-4 --time-budget-min 40, bf16 autocast); table: one 40-min run on 4000 shapes; lamp: one 15-min
 #   run on 3000 shapes; all with log-std sampling (0.7).
 # For a new category or data, a single stage "60:0.7" is the recipe we recommend.
 # Rerun with RESUME=1 after a kill to continue the stage that was interrupted; without it a run

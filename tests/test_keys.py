@@ -55,21 +55,21 @@ def test_arrow_home_end_and_phase_keys_move_the_timeline_and_the_buttons_step(br
         page.keyboard.press("ArrowRight")
         wait_until(lambda: session.frame == 4)
         page.keyboard.press("ArrowLeft")
+        wait_until(lambda: session.frame == 3)
         page.keyboard.press("ArrowLeft")
         wait_until(lambda: session.frame == 2)
         page.keyboard.press("End")
         wait_until(lambda: session.frame == session.frames - 1)
         page.keyboard.press("Home")
         wait_until(lambda: session.frame == 0)
-        page.keyboard.press("n")
         phases = session.recordings[0].phase
-        print("after n", session.frame, phases[:session.frames])
-        import time; time.sleep(1); print("after n", session.frame)
+        page.keyboard.press("n")
+        wait_until(lambda: session.frame == 1)  # the PC steps begin
         page.keyboard.press("n")
         wait_until(lambda: phases[session.frame] == "final-corrector"
                    and phases[session.frame - 1] in ("predictor", "corrector"))
 
-        page.get_by_role("button", name="◀ Prev").click()
+        page.get_by_role("button", name="◀ Prev", exact=True).click()
         wait_until(lambda: phases[session.frame] in ("predictor", "corrector"))
         page.get_by_role("button", name="⏭").click()
         wait_until(lambda: session.frame == session.frames - 1)
