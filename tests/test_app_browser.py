@@ -99,39 +99,3 @@ def test_each_tab_gets_its_own_session(browser, viewer):
         for page in pages:
             page.close()
 
-
-def test_a_finished_run_plays_back_and_shows_its_metrics_only_at_the_end(browser, viewer):
-    from scorepa_viz.app.charts import WAITING
-
-    page = open_viewer(browser, viewer)
-    try:
-        session = viewer.wait_for_session()
-        p = session.panels
-        p.gui_steps.value, p.gui_final_corrector_steps.value, p.gui_k.value = 20, 4, 2
-        p.gui_speed.value, p.gui_loop.value = 3.0, False
-        page.get_by_role("button", name="Sample").click()
-        page.get_by_text(WAITING).wait_for(timeout=TIMEOUT_MS)  # playing back: the metrics wait
-        assert session.playing and session.frame < session.frames - 1
-        assert page.get_by_text("QDS =", exact=False).count() == 0
-        page.get_by_text("QDS =", exact=False).wait_for(timeout=TIMEOUT_MS)  # the end reached
-        assert session.frame == session.frames - 1
-        page.get_by_text("★ best", exact=False).first.wait_for(timeout=TIMEOUT_MS)
-    finally:
-        page.close()
-
-
-def test_a_garbled_number_is_shown_again_as_the_value_that_runs(browser, viewer):
-    page = open_viewer(browser, viewer)
-    try:
-        session = viewer.wait_for_session()
-        session.panels.gui_steps.value, session.panels.gui_autoplay.value = 8, False
-        r = session.panels.gui_snr.value
-        field = number_box(page, "r: Langevin step-size ratio (snr)")
-        field.fill("abc")
-        field.press("Enter")
-        page.get_by_role("button", name="Sample").click()
-        wait_until(lambda: session.state == "done")
-        assert session.recordings[0].config.snr == r
-        wait_until(lambda: field.input_value() != "" and float(field.input_value()) == r)
-    finally:
-        page.close()

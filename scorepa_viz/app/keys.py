@@ -10,6 +10,8 @@ command in viser's palette (Cmd/Ctrl-K), so it is discoverable.
 
 from __future__ import annotations
 
+import threading
+
 import viser
 
 STAGES = {"prior": "prior", "predictor": "PC steps", "corrector": "PC steps", "final-corrector": "final correctors",
@@ -50,6 +52,8 @@ class Keys:
 
     def __init__(self, session):
         self.session = session
+        # viser runs callbacks on a thread pool: two quick presses must not both step from the same frame.
+        self._lock = threading.Lock()
         gui = session.target.gui
         with gui.add_folder("Step through"):
             self.gui_step = gui.add_button_group("Step", ("⏮", "◀ Prev", "Next ▶", "⏭"))
@@ -74,24 +78,27 @@ class Keys:
         s = self.session
         return bool(s.recordings) and not s.sampling and not s.busy
 
-    def _go(self, frame: int) -> None:
-        if self._can_step():
+    def _go(self, target) -> None:
+        """Show frame `target(current frame)` (a pause when playing back)."""
+        with self._lock:
+            if not self._can_step():
+                return
             if self.session.playing:
                 self.session.toggle_play()  # a step is a pause
-            self.session.show_frame(frame)
+            self.session.show_frame(target(self.session.frame))
 
     def step(self, delta: int) -> None:
-        self._go(self.session.frame + delta)
+        self._go(lambda f: f + delta)
 
     def first(self) -> None:
-        self._go(0)
+        self._go(lambda f: 0)
 
     def last(self) -> None:
-        self._go(self.session.frames - 1)
+        self._go(lambda f: self.session.frames - 1)
 
     def phase(self, direction: int) -> None:
-        s = self.session
-        if not self._can_step():
-            return
-        rec = max(s.recordings, key=lambda r: r.n_frames)
-        self._go(phase_start(rec.phase[:rec.n_frames], s.frame, direction))
+        def target(f: int) -> int:
+            rec = max(self.session.recordings, key=lambda r: r.n_frames)
+            return phase_start(rec.phase[:rec.n_frames], f, direction)
+
+        self._go(target)

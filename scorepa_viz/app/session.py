@@ -152,7 +152,6 @@ class Session:
             except ValueError as e:
                 self.notify("Invalid sampler settings", str(e), error=True)
                 return
-            self._resend_numbers()
         else:
             p.show_config(config, self._set_quietly)
         for handle, value in ((p.gui_k, k), (p.gui_seed, seed), (p.gui_compare, compare)):
@@ -171,20 +170,6 @@ class Session:
                 self.stage.ensure_lanes(job.k, tuple(name for name, _ in lanes))
             self.state = "sampling"
             self._worker.start(self._run, job)
-
-    def _resend_numbers(self) -> None:
-        """Show every typed-in number's value again in the browser.
-
-        A box the browser could not parse ("abc" typed into r) is left empty there while the server
-        keeps the last value (viser drops the update); a run must not go ahead with a value no one can
-        see. A value is only sent when it changes, hence the nudge and back, in one batch.
-        """
-        with self.target.atomic():
-            for handle in self.panels.number_handles().values():
-                value, hi = handle.value, getattr(handle, "max", None)
-                nudge = value - 1 if hi is not None and value + 1 > hi else value + 1
-                self._set_quietly(handle, type(value)(nudge))
-                self._set_quietly(handle, value)
 
     def stop(self) -> None:
         """Cancel sampling and replay; returns once their threads have ended."""
