@@ -17,8 +17,10 @@ Every command is here; what they do lives in the library modules. Errors in what
 
 from __future__ import annotations
 
+import atexit
 import multiprocessing as mp
 import os
+import signal
 import sys
 import typing
 from dataclasses import asdict, dataclass, field, fields, make_dataclass
@@ -441,6 +443,14 @@ def main(argv: list[str]) -> int:
 def entrypoint() -> None:
     with interruptible():  # SIGTERM cleans up like Ctrl-C: temporary files go, outputs stay whole
         status = main(sys.argv[1:])
+    if status in (128 + signal.SIGINT, 128 + signal.SIGTERM):
+        # Interrupted mid-work: the clean-up has run, but worker threads (torch's, the KD-tree
+        # pool's) may still be inside a task, and the interpreter's teardown around them can crash
+        # (we saw SIGSEGV after the message). Run the exit handlers, then leave at once.
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
     sys.exit(status)
 
 

@@ -9,6 +9,7 @@ import viser
 
 import scorepa_viz.cli as cli
 from scorepa_viz.app import Session
+from scorepa_viz.app.panels import KNOBS
 from scorepa_viz.samplers import PAPER_SNR, SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
 from test_app_server import tiny_resources
 
@@ -57,7 +58,7 @@ def test_every_field_has_a_gui_control_with_its_label_and_default():
         assert list(handles) == FIELDS
         defaults = SamplerConfig.for_category("chair")
         for name, handle in handles.items():
-            assert handle.label == SAMPLER_KNOBS[name].label
+            assert handle.label == KNOBS[name].label  # the GUI's wording of the field, over SAMPLER_KNOBS's range
             assert handle.value == pytest.approx(getattr(defaults, name)) if not SAMPLER_KNOBS[name].choices \
                 else handle.value == getattr(defaults, name)
         assert session.panels.sampler_config() == defaults
