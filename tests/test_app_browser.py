@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from browser_util import TIMEOUT_MS, launch, wait_until
+from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import start_viewer
 from scorepa_viz.samplers import SamplerConfig
 from test_app_server import tiny_resources
@@ -40,17 +40,6 @@ def screenshot_at(page, session, frame: int, path: Path) -> np.ndarray:
     time.sleep(0.5)  # a few animation frames for the renderer
     png = page.screenshot(path=str(path))
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.float32)
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    """One chromium for the module (starting it is most of the cost); tests open their own pages."""
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        ctx = launch(pw, tmp_path_factory.mktemp("profile"))
-        yield ctx
-        ctx.close()
 
 
 @pytest.fixture

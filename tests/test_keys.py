@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from browser_util import TIMEOUT_MS, launch, wait_until
+from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import start_viewer
 from scorepa_viz.app.keys import phase_start
 from scorepa_viz.samplers import SamplerConfig
@@ -25,16 +25,6 @@ def test_previous_phase_goes_to_this_stage_start_then_the_one_before():
     assert phase_start(PHASES, 7, -1) == 5
     assert phase_start(PHASES, 5, -1) == 1
     assert phase_start(PHASES, 0, -1) == 0
-
-
-@pytest.fixture
-def browser(tmp_path):
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        ctx = launch(pw, tmp_path / "profile")
-        yield ctx
-        ctx.close()
 
 
 def test_arrow_home_end_and_phase_keys_move_the_timeline_and_the_buttons_step(browser):

@@ -6,7 +6,7 @@ import tyro
 import viser
 import pytest
 
-from browser_util import TIMEOUT_MS, launch, wait_until
+from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import Session, start_viewer
 from scorepa_viz.app.links import LinkState, Links, from_query, to_query
 from scorepa_viz.cli import Command, View
@@ -64,16 +64,6 @@ def test_an_autostart_state_opens_the_shape_and_runs_it_on_a_server_session():
     finally:
         session.close()
         server.stop()
-
-
-@pytest.fixture
-def browser(tmp_path):
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        ctx = launch(pw, tmp_path / "profile")
-        yield ctx
-        ctx.close()
 
 
 def test_a_link_opened_in_the_browser_starts_that_run_and_copy_link_gives_it_back(browser):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from browser_util import TIMEOUT_MS, launch, wait_until
+from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import start_viewer
 from scorepa_viz.app.still import write_filmstrip
 from scorepa_viz.app.stills import LABEL_H, look_at_wxyz, nearest_frames, parse_sigmas, png_bytes
@@ -37,16 +37,6 @@ def test_the_still_camera_looks_at_its_target_with_y_up():
     forward = (target - position) / np.linalg.norm(target - position)
     np.testing.assert_allclose(R[:, 2], forward, atol=1e-9)  # OpenCV: +z forward
     assert R[1, 1] < 0  # +y down in the image is world -y: the world's up is up
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        ctx = launch(pw, tmp_path_factory.mktemp("profile"))
-        yield ctx
-        ctx.close()
 
 
 def panels_of(img: np.ndarray, n: int, width: int) -> list[np.ndarray]:
