@@ -8,19 +8,32 @@ chromium headless (software WebGL), clicks "Sample" with K samples on one test s
 to `out`. Prints the sampler's updates/s and the frames/s the server pushed to the browser
 (every update is recorded; streaming is capped at `max_fps` and drops frames beyond it).
 
+With --gallery it instead takes, at 1280x800 with the shipped checkpoints, the finished run of
+  layout_chair.png    chair shape 96 (tall, with B-Global), K 4,
+  layout_table.png    table shape 37 (wide), K 4,
+  layout_lamp.png     lamp shape 55 (the widest shade), K 4,
+  layout_k10.png      chair shape 96, K 10 (two rows of five),
+  layout_compare.png  chair shape 96, Compare PC vs FPC, K 4,
+and checks in each that no two areas of the layout (samples, references, input grid, labels' room)
+overlap on screen, with the camera the viewer chose ("Frame all").
+
     python benchmarks/viewer_screenshots.py --category chair --samples 4
+    python benchmarks/viewer_screenshots.py --gallery
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import tyro
 
 from scorepa_viz.app import run_viewer
+from scorepa_viz.app.scene import screen_overlaps
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
@@ -41,13 +54,16 @@ def main(
     width: int = 1600,
     height: int = 900,
     timeout_s: float = 600.0,
+    gallery: bool = False,
 ) -> None:
-    """Save early / final / metrics screenshots of one run to `out` and print streaming rates."""
+    """Save early / final / metrics screenshots of one run to `out` and print streaming rates (or the gallery)."""
     from playwright.sync_api import sync_playwright
 
     if not os.path.exists(CHROMIUM):
         raise SystemExit(f"Debian chromium is required at {CHROMIUM} (apt-get install chromium)")
     out.mkdir(parents=True, exist_ok=True)
+    if gallery:
+        return take_gallery(out, max_fps, timeout_s)
     viewer = run_viewer(category, checkpoint=checkpoint, data=data, host="127.0.0.1", port=0,
                         samples=samples, max_fps=max_fps, block=False)
     try:
@@ -88,6 +104,61 @@ def main(
             ctx.close()
     finally:
         viewer.stop()
+
+
+GALLERY = (  # (file, category, shape, K, compare)
+    ("layout_chair.png", "chair", 96, 4, False),
+    ("layout_k10.png", "chair", 96, 10, False),
+    ("layout_compare.png", "chair", 96, 4, True),
+    ("layout_table.png", "table", 37, 4, False),
+    ("layout_lamp.png", "lamp", 55, 4, False),
+)
+
+
+def take_gallery(out: Path, max_fps: float, timeout_s: float, size: tuple[int, int] = (1280, 800)) -> None:
+    """The finished runs of GALLERY, one viewer per category; prints each view's worst on-screen overlap."""
+    from playwright.sync_api import sync_playwright
+
+    for category, views in itertools.groupby(GALLERY, key=lambda v: v[1]):
+        viewer = run_viewer(category, host="127.0.0.1", port=0, max_fps=max_fps, block=False)
+        try:
+            with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+                ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
+                                                            args=CHROMIUM_ARGS, viewport={"width": size[0], "height": size[1]})
+                page = ctx.new_page()
+                page.goto(viewer.url)
+                page.get_by_role("button", name="Sample").wait_for(timeout=120_000)
+                session = viewer.wait_for_session()
+                p = session.panels
+                p.gui_autoplay.value = False  # stand at the result: metrics on show
+                _close_notifications(page)
+                for name, _, shape, k, compare in views:
+                    p.gui_shape.value = shape
+                    session.sample(k=k, seed=0, compare=compare)
+                    if not session.wait(timeout_s) or session.state != "done":
+                        raise SystemExit(f"{name}: the run did not finish ({session.state})")
+                    session.show_frame(session.frames - 1)
+                    session.stage.frame_camera(force=True)
+                    page.get_by_text("done —", exact=False).first.wait_for(timeout=60_000)
+                    _close_notifications(page)
+                    time.sleep(2.0)  # software WebGL: let it draw the moved camera and the labels
+                    page.screenshot(path=str(out / name))
+                    worst = screen_overlap(session)
+                    print(f"{name}: {category} shape {shape} ({session.shape.record.shape_id}, "
+                          f"{session.shape.num_parts} parts), K {k}{', compare' if compare else ''}; "
+                          f"deepest on-screen overlap of two areas: {worst:.3f} (NDC units; 0 = none)")
+                ctx.close()
+        finally:
+            viewer.stop()
+    print(f"saved {', '.join(v[0] for v in GALLERY)} to {out}")
+
+
+def screen_overlap(session) -> float:
+    """The largest on-screen overlap of two areas' fronts (scene.screen_overlaps), as the tab's camera sees them."""
+    cam = session.target.camera
+    pairs = screen_overlaps(session.stage.layout(), np.asarray(cam.position), np.asarray(cam.look_at),
+                            cam.aspect, cam.fov)
+    return max((share for _, _, share in pairs), default=0.0)
 
 
 def _shot(page, session, frame: int, path: Path) -> None:

@@ -49,7 +49,7 @@ from .data.preview import render_grid
 from .evaluate import check_outputs, run_evaluation
 from .metrics_official import BATCH_SIZE
 from .official import export_official, import_official
-from .app.video import parse_size
+from .app.video import RENDER_FPS, parse_size
 from .atomic import check_output_path
 from .paths import default_checkpoint
 from .samplers import SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
@@ -294,11 +294,16 @@ def eval_cmd(category: Category = "chair", checkpoint: Optional[Path] = None,
 
 # -- record / replay --------------------------------------------------------------------------------
 def record_cmd(out: Optional[Path] = None, category: Category = "chair", shape: int = 0, samples: int = 4,
-               seed: int = 0, every: int = 2, fps: float = 30.0, size: str = "1280x720", gif: bool = False,
-               checkpoint: Optional[Path] = None, data: Optional[Path] = None, compare: bool = False,
-               replay_out: Optional[Path] = None, chromium: str = CHROMIUM,
-               sampler: SamplerFlags = SamplerFlags()) -> None:
+               seed: int = 0, duration: Optional[float] = None, frames: Optional[int] = None,
+               every: Optional[int] = None, fps: Optional[float] = None, render_fps: float = RENDER_FPS,
+               size: str = "1280x720", gif: bool = False, checkpoint: Optional[Path] = None,
+               data: Optional[Path] = None, compare: bool = False, replay_out: Optional[Path] = None,
+               chromium: str = CHROMIUM, sampler: SamplerFlags = SamplerFlags()) -> None:
     """Record a coarse-to-fine sampling video (mp4 or GIF) of one test shape, headless; and/or export a replay.
+
+    The video opens on a title card (1 s), plays the run evenly in log σ(t) as the viewer does,
+    and holds the final assembly with its metrics (1.5 s). Written atomically: an existing file at
+    --out is replaced only by a finished video that reads back whole.
 
     Args:
         out: the video to write; .mp4 (H.264) or .gif (also --gif).
@@ -306,9 +311,12 @@ def record_cmd(out: Optional[Path] = None, category: Category = "chair", shape: 
         shape: index into the test split.
         samples: K samples side by side (1-10).
         seed: seed of the initial noise.
-        every: render every n-th update of the reverse SDE (the last one always).
-        fps: frames per second of the video (and of the replay).
-        size: video size WIDTHxHEIGHT (rounded down to even); chromium's page is this size.
+        duration: seconds of video at --fps, title and hold included (default 10 when neither --frames nor --every).
+        frames: video frames in all, instead of --duration.
+        every: instead, one frame for every n-th update of the reverse SDE (and the last), any number.
+        fps: frames per second of the video (default 30; 10 for a GIF) and of the replay.
+        render_fps: distinct renders per second of video, the frames between repeat (a render takes ~0.5-1 s here).
+        size: video size WIDTHxHEIGHT (rounded down to even); chromium's page is this size, and so is the video.
         gif: force a GIF; without it, the extension of --out decides (.gif or .mp4).
         checkpoint: the score network (default: the shipped one, or an UNTRAINED network).
         data: an HDF5 dataset file (default: the fixed test split).
@@ -318,9 +326,9 @@ def record_cmd(out: Optional[Path] = None, category: Category = "chair", shape: 
         sampler: the sampler (--sampler fpc|pc|fpc-nodecay|ode) and its knobs (--sampler.steps N, ...).
     """
     written = record(out, category=category, shape=shape, config=sampler_config(sampler, category), samples=samples,
-                     seed=seed, compare=compare, every=every, fps=fps, size=parse_size(size),
-                     gif=True if gif else None, checkpoint=checkpoint, data=data, replay_out=replay_out,
-                     chromium=chromium)
+                     seed=seed, compare=compare, every=every, frames=frames, duration=duration, fps=fps,
+                     render_fps=render_fps, size=parse_size(size), gif=True if gif else None, checkpoint=checkpoint,
+                     data=data, replay_out=replay_out, chromium=chromium)
     if "video" in written:
         print(f"wrote {written['video']}")
     if "replay" in written:

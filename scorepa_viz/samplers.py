@@ -119,7 +119,18 @@ class SamplerConfig:
 
 @dataclass(frozen=True)
 class Step:
-    """One update of a sampler. x: current poses (B, P, 6); x_mean: the noise-free mean of this update."""
+    """One update of a sampler. x: current poses (B, P, 6); x_mean: the noise-free mean of this update.
+
+    The optional fields say what the update was made of (None where it has no such term, or a
+    producer that does not tell), all (B, P, 6) and zero on padding, x_prev being the state the
+    update started from (the previous Step's x, or x_T):
+      score: the score s(x_prev, t) the update was computed from;
+      drift: a predictor's deterministic term, g(t)^2 s dt (probability-flow ODE: 1/2 g(t)^2 s dt);
+      langevin: a corrector's Langevin step eps s, eps = 2 (r ||z|| / ||s||)^2;
+      noise: the injected noise, sqrt(g(t)^2 dt) z (predictor) or sqrt(2 eps scale) z (corrector).
+    x_mean = x_prev + (drift or langevin), x = x_mean + noise, each the same float sum the sampler
+    made. The terms are the sampler's own intermediates: keeping them costs no arithmetic.
+    """
 
     index: int  # 0-based update counter
     phase: Phase
@@ -128,6 +139,10 @@ class Step:
     sigma: float  # marginal std sigma_t at t
     x: torch.Tensor
     x_mean: torch.Tensor
+    score: torch.Tensor | None = None
+    drift: torch.Tensor | None = None
+    langevin: torch.Tensor | None = None
+    noise: torch.Tensor | None = None
 
 
 class ShapeNoise:
@@ -203,6 +218,43 @@ class _Run:
         return v if self.mask is None else v * self.mask
 
 
+@dataclass(frozen=True)
+class _Terms:
+    """What one update added: x_mean = x + move, x = x_mean + noise (noise None: none added); score it used."""
+
+    x: torch.Tensor
+    x_mean: torch.Tensor
+    score: torch.Tensor
+    move: torch.Tensor
+    noise: torch.Tensor | None
+
+
+def _langevin(score_fn: ScoreFn, x: torch.Tensor, t: torch.Tensor, snr: float, noise_scale: float,
+              generator: Noise, noise_norm: str, run: _Run) -> _Terms:
+    g = score_fn(x, t)
+    z = run.masked(randn(x.shape, generator, x.dtype))
+    z_norm = run.z_norm if noise_norm == "official" else _per_shape_norm(z, run.mask)
+    step = 2 * (snr * z_norm / _per_shape_norm(g, run.mask).clamp_min(1e-12)) ** 2
+    move = run.masked(step * g)
+    x_mean = x + move
+    # 2 * step * noise_scale as one product: doubling is exact, so this is the same float.
+    noise = torch.sqrt(step * (2 * noise_scale)) * z
+    return _Terms(x_mean + noise, x_mean, g, move, noise)
+
+
+def _euler_maruyama(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, t: torch.Tensor, dt: float,
+                    generator: Noise, noise: bool, run: _Run) -> _Terms:
+    g2 = sde.diffusion(t)[:, None, None] ** 2
+    s = score_fn(x, t)
+    move = run.masked(g2 * s * dt)
+    x_mean = x + move
+    if not noise:
+        return _Terms(x_mean, x_mean, s, move, None)
+    z = run.masked(randn(x.shape, generator, x.dtype))
+    kick = torch.sqrt(g2 * dt) * z
+    return _Terms(x_mean + kick, x_mean, s, move, kick)
+
+
 def langevin_update(score_fn: ScoreFn, x: torch.Tensor, t: torch.Tensor, valid: torch.Tensor,
                     snr: float, noise_scale: float, generator: Noise,
                     noise_norm: str = "official", run: _Run | None = None):
@@ -212,34 +264,39 @@ def langevin_update(score_fn: ScoreFn, x: torch.Tensor, t: torch.Tensor, valid: 
     `run`: the run's precomputed masks (computed here when None).
     """
     run = _Run.of(x, valid) if run is None else run
-    g = score_fn(x, t)
-    z = run.masked(randn(x.shape, generator, x.dtype))
-    z_norm = run.z_norm if noise_norm == "official" else _per_shape_norm(z, run.mask)
-    step = 2 * (snr * z_norm / _per_shape_norm(g, run.mask).clamp_min(1e-12)) ** 2
-    x_mean = x + run.masked(step * g)
-    # 2 * step * noise_scale as one product: doubling is exact, so this is the same float.
-    return x_mean + torch.sqrt(step * (2 * noise_scale)) * z, x_mean
+    u = _langevin(score_fn, x, t, snr, noise_scale, generator, noise_norm, run)
+    return u.x, u.x_mean
 
 
 def euler_maruyama_update(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, t: torch.Tensor, dt: float,
                           valid: torch.Tensor, generator: Noise, noise: bool = True, run: _Run | None = None):
     """Reverse-time Euler-Maruyama predictor from t to t - dt. Returns (x, x_mean)."""
     run = _Run.of(x, valid) if run is None else run
+    u = _euler_maruyama(score_fn, sde, x, t, dt, generator, noise, run)
+    return u.x, u.x_mean
+
+
+def _ode(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, t: torch.Tensor, dt: float, run: _Run) -> _Terms:
     g2 = sde.diffusion(t)[:, None, None] ** 2
-    x_mean = x + run.masked(g2 * score_fn(x, t) * dt)
-    if not noise:
-        return x_mean, x_mean
-    z = run.masked(randn(x.shape, generator, x.dtype))
-    return x_mean + torch.sqrt(g2 * dt) * z, x_mean
+    s = score_fn(x, t)
+    move = run.masked(0.5 * g2 * s * dt)
+    x = x + move
+    return _Terms(x, x, s, move, None)
 
 
 def ode_update(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, t: torch.Tensor, dt: float, valid: torch.Tensor,
                run: _Run | None = None):
     """Probability-flow ODE Euler step: dx = -1/2 g^2 score dt (deterministic). Returns (x, x)."""
     run = _Run.of(x, valid) if run is None else run
-    g2 = sde.diffusion(t)[:, None, None] ** 2
-    x = x + run.masked(0.5 * g2 * score_fn(x, t) * dt)
-    return x, x
+    u = _ode(score_fn, sde, x, t, dt, run)
+    return u.x, u.x
+
+
+def _step(index: int, phase: Phase, k: int, t: float, sigma: float, u: _Terms) -> Step:
+    """The Step record of update `u`: a predictor's move is its drift, a corrector's its Langevin step."""
+    corrector = phase in ("corrector", "final-corrector")
+    return Step(index, phase, k, t, sigma, u.x, u.x_mean, score=u.score,
+                drift=None if corrector else u.move, langevin=u.move if corrector else None, noise=u.noise)
 
 
 def _batch_t(t: float, x: torch.Tensor) -> torch.Tensor:
@@ -259,11 +316,13 @@ def _pc_loop(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor
         tb = _batch_t(t, x)
         sigma = _sigma(sde, t)
         for _ in range(config.corrector_steps):
-            x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, 1.0, generator, config.noise_norm, run)
-            yield Step(index, "corrector", k, float(t), sigma, x, x_mean)
+            u = _langevin(score_fn, x, tb, config.snr, 1.0, generator, config.noise_norm, run)
+            x = u.x
+            yield _step(index, "corrector", k, float(t), sigma, u)
             index += 1
-        x, x_mean = euler_maruyama_update(score_fn, sde, x, tb, dt, valid, generator, run=run)
-        yield Step(index, "predictor", k, float(t), sigma, x, x_mean)
+        u = _euler_maruyama(score_fn, sde, x, tb, dt, generator, True, run)
+        x = u.x
+        yield _step(index, "predictor", k, float(t), sigma, u)
         index += 1
 
 
@@ -295,12 +354,11 @@ def fpc_sampler(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Ten
     decay = config.decay if config.sampler != "fpc-nodecay" else 0.0
     cf = config.final_corrector_steps
     for i in range(cf):
-        x, x_mean = langevin_update(score_fn, x, tb, valid, config.snr, (1 - i / cf) ** decay, generator,
-                                    config.noise_norm, run)
-        yield Step(index, "final-corrector", k, t, sigma, x, x_mean)
+        u = _langevin(score_fn, x, tb, config.snr, (1 - i / cf) ** decay, generator, config.noise_norm, run)
+        x = u.x
+        yield _step(index, "final-corrector", k, t, sigma, u)
         index += 1
-    x, x_mean = euler_maruyama_update(score_fn, sde, x, tb, dt, valid, generator, noise=False, run=run)
-    yield Step(index, "final-predictor", k, t, sigma, x, x_mean)
+    yield _step(index, "final-predictor", k, t, sigma, _euler_maruyama(score_fn, sde, x, tb, dt, generator, False, run))
 
 
 def ode_sampler(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor, config: SamplerConfig,
@@ -311,8 +369,9 @@ def ode_sampler(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Ten
     valid = valid.bool()
     run = _Run.of(x, valid)
     for k, t in enumerate(ts.tolist()):
-        x, x_mean = ode_update(score_fn, sde, x, _batch_t(t, x), dt, valid, run)
-        yield Step(k, "ode", k, float(t), _sigma(sde, t), x, x_mean)
+        u = _ode(score_fn, sde, x, _batch_t(t, x), dt, run)
+        x = u.x
+        yield _step(k, "ode", k, float(t), _sigma(sde, t), u)
 
 
 def sample_steps(score_fn: ScoreFn, sde: VESDE, x: torch.Tensor, valid: torch.Tensor, config: SamplerConfig,

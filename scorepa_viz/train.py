@@ -2,7 +2,10 @@
 
 Single process, or data-parallel under torchrun (DistributedDataParallel; gloo on the CPU, nccl on
 CUDA). Resumable: `<out>/last.pt` holds model, EMA, optimiser and step; the shipped artefact is the
-EMA weights as safetensors + JSON (`<out>/<category>.safetensors`).
+EMA weights as safetensors + JSON (`<out>/<category>.safetensors`). `--overwrite` moves the earlier
+run's state and log into `<out>/.replaced/` and deletes them only once the new run has saved its
+first state (a new run that fails or is killed before that gives them back); its exported checkpoint
+stays until the new export replaces it, atomically.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ import json
 import math
 import os
 import pickle
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -40,6 +44,8 @@ from .sde import VESDE
 CPU_MODEL = ModelConfig(**CPU_NET)
 CPU_BGLOBAL = BGlobalConfig(**CPU_NET)
 VAL_SEED = 777  # validation shapes are generated in memory from their own seed
+RUN_FILES = ("last.pt", "log.jsonl")  # what makes a run directory "hold a run"
+REPLACED = ".replaced"  # <out>/.replaced/: the run --overwrite set aside until the new one has saved
 
 
 @dataclass(frozen=True)
@@ -91,7 +97,9 @@ class TrainConfig:
     # Start from the weights of a checkpoint (e.g. checkpoints/chair.safetensors) with a fresh optimiser
     # and schedule: how a later session trains a shipped model further once its run directory is gone.
     init: str | None = None
-    overwrite: bool = False  # start over in an --out that already holds a run (its files are replaced)
+    # Start over in an --out that already holds a run: the earlier run is set aside and deleted once
+    # this one has saved its first state (given back if this one fails before that).
+    overwrite: bool = False
     threads: int | None = None
     score_net: ModelConfig = CPU_MODEL
     bglobal_net: BGlobalConfig = CPU_BGLOBAL
@@ -126,7 +134,9 @@ class TrainConfig:
         check that the directory can be written and has room, before any work."""
         out = self.out_dir()
         check_output_path(out / "last.pt")
-        held = [p.name for p in (out / "last.pt", out / "log.jsonl") if p.exists()]
+        held = [name for name in RUN_FILES if (out / name).exists()]
+        if (out / REPLACED).is_dir() and not (out / "last.pt").exists():
+            held.append(f"the run an interrupted --overwrite set aside in {REPLACED}/")
         if held and not (self.resume or self.overwrite):
             raise ValueError(f"{out} already holds a training run ({', '.join(held)}); pass --resume to continue "
                              "it, or --overwrite to start over and replace it")
@@ -265,9 +275,26 @@ def train(cfg: TrainConfig) -> Path:
     cfg.validate()
     cfg.check_out_dir()
     out.mkdir(parents=True, exist_ok=True)
-    if cfg.overwrite and rank == 0:
-        for name in ("last.pt", "log.jsonl"):
-            (out / name).unlink(missing_ok=True)
+    aside = None  # the earlier run, while --overwrite holds it aside
+    if rank == 0:
+        if _give_back_aside(out):
+            print(f"{out}: the --overwrite run that was to replace the earlier run saved nothing; "
+                  "its state and log are back in place")
+        if cfg.overwrite:
+            aside = _set_aside(out)
+            if aside is not None:
+                print(f"--overwrite: the earlier run is kept in {aside} until this one saves its first state")
+    if world > 1:
+        torch.distributed.barrier()  # every process sees the run directory as rank 0 left it
+    try:
+        return _train(cfg, out, rank, world, device, aside)
+    except BaseException:
+        if aside is not None and aside.is_dir():
+            _give_back_aside(out)  # this run saved no state: the earlier run is still the one to keep
+        raise
+
+
+def _train(cfg: TrainConfig, out: Path, rank: int, world: int, device: torch.device, aside: Path | None) -> Path:
     records = load_records(cfg.data_path(), cfg.category)
     val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED))
 
@@ -351,6 +378,9 @@ def train(cfg: TrainConfig) -> Path:
             if step % cfg.save_every == 0 or step == cfg.steps or stop or paused:
                 _save_state(last, {"net": net.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
                                    "step": step, "elapsed": elapsed, "run": _run_identity(cfg)})
+                if aside is not None:  # this run can now be resumed: the earlier one goes
+                    shutil.rmtree(aside, ignore_errors=True)
+                    aside = None
         if paused:
             bar.close()
             print(f"paused at step {step}; continue with --resume")
@@ -373,6 +403,43 @@ def train(cfg: TrainConfig) -> Path:
     if world > 1:
         torch.distributed.destroy_process_group()
     return export
+
+
+def _set_aside(out: Path) -> Path | None:
+    """Move the run in `out` (RUN_FILES) into out/.replaced/, replacing what was there; None when `out` holds none."""
+    held = [name for name in RUN_FILES if (out / name).exists()]
+    if not held:
+        return None
+    aside = out / REPLACED
+    try:
+        shutil.rmtree(aside, ignore_errors=True)
+        aside.mkdir()
+        for name in held:
+            os.replace(out / name, aside / name)  # same folder tree: a rename, no copy
+    except OSError as e:
+        raise OutputError(f"{out}: can't set the earlier run aside in {aside} ({e.strerror or e})") from None
+    return aside
+
+
+def _give_back_aside(out: Path) -> bool:
+    """Put back the run an --overwrite set aside when the run that was to replace it saved no state.
+
+    True when it did. An aside beside a saved state is a leftover (the new run was stopped between
+    its first save and the clean-up) and is deleted.
+    """
+    aside = out / REPLACED
+    if not aside.is_dir():
+        return False
+    if (out / "last.pt").exists():
+        shutil.rmtree(aside, ignore_errors=True)
+        return False
+    for name in RUN_FILES:
+        if (aside / name).exists():
+            os.replace(aside / name, out / name)
+        else:
+            (out / name).unlink(missing_ok=True)  # the failed run's, not the earlier one's
+    shutil.rmtree(aside, ignore_errors=True)
+    return True
 
 
 def _cut_log(path: Path, step: int) -> None:

@@ -259,7 +259,7 @@ def test_bglobal_answer_is_drawn_beside_the_samples_with_its_metrics(server):
         small_run(s, k=3)
         click(s.panels.gui_sample)
         s.wait(30)
-        assert nodes.frame.position[0] == pytest.approx(3 * 1.5)  # right of the last sample
+        assert nodes.frame.position[0] > s.stage.lanes[0][-1].frame.position[0]  # right of the last sample
     finally:
         s.close()
 
@@ -276,7 +276,7 @@ def test_switching_to_point_clouds_redraws_the_run(session):
 
 
 def test_score_arrows_and_traces_follow_the_frame(session):
-    small_run(session)
+    small_run(session, steps=30)  # enough steps to reach small σ before the final stage
     session.panels.gui_arrows.value = True
     session.panels.gui_traces.value = True  # off by default
     click(session.panels.gui_sample)
@@ -285,9 +285,12 @@ def test_score_arrows_and_traces_follow_the_frame(session):
     session.show_frame(4)  # σ ≈ 1.9: arrows, but no trail yet (the parts still fly across the view)
     assert nodes.arrows.visible and not nodes.trace.visible
     np.testing.assert_allclose(nodes.arrows.points[:, 0], session.recordings[0].pose7(4)[0, :, :3], atol=1e-5)
-    last = session.frames - 1  # σ small: a short trail
+    phases = session.recordings[0].phase
+    last = max(i for i, ph in enumerate(phases) if ph == "predictor")  # σ small, before the final stage: a trail
     session.show_frame(last)
     assert nodes.trace.visible and session.recordings[0].sigma[last] < 0.5
+    session.show_frame(session.frames - 1)  # the final stage and the result: no scribble over it
+    assert not nodes.trace.visible
     session.show_frame(0)  # the prior draw has no score and no past
     assert not nodes.arrows.visible and not nodes.trace.visible
 
@@ -453,3 +456,32 @@ def test_a_missing_default_checkpoint_serves_a_labelled_untrained_model(tmp_path
         assert "UNTRAINED" in out and viewer.url in out
     finally:
         viewer.stop()
+
+
+# -- a long session without a browser (issue 18) ---------------------------------------------------------
+def test_a_browserless_session_keeps_no_growing_replay_buffer():
+    # viser keeps a server's messages to replay to a browser that connects later; removals piled up there.
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    buffer = srv._websock_server.get_message_buffer()
+    s = Session(srv, tiny_resources())
+    try:
+        s.panels.gui_autoplay.value = False
+        cfg = SamplerConfig(steps=4, final_corrector_steps=2)
+        sizes = []
+        for run in range(12):
+            s.sample(cfg, shape=run % 3, k=2, seed=run)
+            assert s.wait(30) and s.state == "done"
+            sizes.append(len(buffer.message_from_id))
+        # After the first shape cycle nothing accumulates (it grew by 2 messages a run: +16 here).
+        assert sizes[-1] - sizes[3] <= 4, sizes
+    finally:
+        s.close()
+        srv.stop()
+
+
+def test_a_long_session_keeps_only_the_latest_notices(session):
+    from scorepa_viz.app.session import NOTICES_KEPT
+
+    for i in range(NOTICES_KEPT + 20):
+        session.notify("note", str(i))
+    assert len(session.notices) == NOTICES_KEPT and session.notices[-1] == ("note", str(NOTICES_KEPT + 19))

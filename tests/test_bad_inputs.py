@@ -49,7 +49,7 @@ PROGRESS = re.compile(r"[^\r\n]*?\d+%\|[^|\r\n]*\|[^\]\r\n]*\]")
 
 
 def cli(*args, timeout=120, **kw):
-    return subprocess.run([sys.executable, "-m", "scorepa_viz.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "scorepa_viz", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout, **kw)
 
 
@@ -335,7 +335,7 @@ def run_case(case: Case) -> dict:
     elif case.signal is None:
         r = cli(*case.args, timeout=120)
     else:
-        p = subprocess.Popen([sys.executable, "-m", "scorepa_viz.cli", *map(str, case.args)],
+        p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", *map(str, case.args)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         wait_until = time.time() + (4 if case.ready is None else 90)
         while time.time() < wait_until and p.poll() is None and not (case.ready and case.ready()):
@@ -520,3 +520,26 @@ def test_eval_outputs_are_checked_up_front(tmp_path, disks):
         check_outputs(disks.ro / "r.json", None)
     with pytest.raises(OutputError, match="both --json and --predictions-out"):
         check_outputs(tmp_path / "same", tmp_path / "same")
+
+
+def test_a_remote_host_with_allow_remote_warns_who_can_reach_it_and_prints_the_real_address():
+    from scorepa_viz.app.address import url_host
+
+    p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", "--category", "chair", "--host", "0.0.0.0",
+                          "--allow-remote", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline and not any("open http" in line for line in lines):
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line.strip())
+    finally:
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    warning = next(line for line in lines if line.startswith("warning: serving on 0.0.0.0"))
+    assert "every network" in warning and "no access control" in warning and url_host("0.0.0.0") in warning
+    url = re.search(r"open (http://\S+)", "\n".join(lines)).group(1)
+    assert url.startswith(f"http://{url_host('0.0.0.0')}:") and "localhost" not in url and "0.0.0.0" not in url
+    assert "Traceback" not in err, err[-2000:]

@@ -156,7 +156,7 @@ def test_dgl_fixture_converts_to_the_same_arrays(tmp_path, records):
     root = tmp_path / "prepared"
     write_dgl_fixture(root, records["chair"][:3])
     out = tmp_path / "dgl.h5"
-    r = subprocess.run([sys.executable, "-m", "scorepa_viz.cli", "data", "convert-dgl", "--root", str(root),
+    r = subprocess.run([sys.executable, "-m", "scorepa_viz", "data", "convert-dgl", "--root", str(root),
                         "--category", "Chair", "--split", "val", "--out", str(out), "--trust-pickle"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -206,7 +206,7 @@ def test_instance_one_hot_leaves_a_part_without_equivalents_all_zero():
 
 # -- bad input: one clear line, non-zero exit ---------------------------------------------------
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "scorepa_viz.cli", *map(str, args)], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "scorepa_viz", *map(str, args)], capture_output=True, text=True)
 
 
 def assert_one_line_error(r, needle):

@@ -26,7 +26,7 @@ def setup(tmp_path_factory):
 
 
 def run_eval(d, *extra):
-    return subprocess.run([sys.executable, "-m", "scorepa_viz.cli", "eval", "--category", "chair",
+    return subprocess.run([sys.executable, "-m", "scorepa_viz", "eval", "--category", "chair",
                            "--checkpoint", str(d / "chair.safetensors"), "--data", str(d / "chair.h5"),
                            "--samples", "2", "--threads", "1", *map(str, extra)],
                           capture_output=True, text=True, timeout=600)
@@ -57,7 +57,7 @@ def test_table2_form_sweeps_the_samplers(setup, tmp_path):
 
 def test_wrong_category_checkpoint_is_a_clear_error(setup, tmp_path):
     save_checkpoint(tmp_path / "lamp.safetensors", ScoreNet(TINY), {"category": "lamp"})
-    r = subprocess.run([sys.executable, "-m", "scorepa_viz.cli", "eval", "--category", "chair", "--checkpoint",
+    r = subprocess.run([sys.executable, "-m", "scorepa_viz", "eval", "--category", "chair", "--checkpoint",
                         str(tmp_path / "lamp.safetensors"), "--data", str(setup / "chair.h5")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "trained on 'lamp'" in r.stderr and "Traceback" not in r.stderr
@@ -66,7 +66,7 @@ def test_wrong_category_checkpoint_is_a_clear_error(setup, tmp_path):
 def test_a_shape_with_more_parts_than_the_model_takes_is_a_clear_error(setup, tmp_path):
     small = ModelConfig(feat_len=16, pointnet_channels=(8,), encoder_points=32, instance_dim=2)
     save_checkpoint(tmp_path / "chair.safetensors", ScoreNet(small), {"category": "chair"})
-    r = subprocess.run([sys.executable, "-m", "scorepa_viz.cli", "eval", "--category", "chair", "--checkpoint",
+    r = subprocess.run([sys.executable, "-m", "scorepa_viz", "eval", "--category", "chair", "--checkpoint",
                         str(tmp_path / "chair.safetensors"), "--data", str(setup / "chair.h5")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "the model takes at most 2" in r.stderr and str(setup / "chair.h5") in r.stderr

@@ -98,7 +98,7 @@ def normalised_source(scene: trimesh.Scene):
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     env.pop("SCOREPA_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "scorepa_viz.cli", "data", "import-mesh", *args],
+    return subprocess.run([sys.executable, "-m", "scorepa_viz", "data", "import-mesh", *args],
                           capture_output=True, text=True, timeout=120, env=env)
 
 
@@ -242,7 +242,7 @@ def test_the_installed_command_exits_2_with_one_line_on_stderr(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     env.pop("SCOREPA_DEBUG", None)
     files = [_bad_file(tmp_path, "unreadable"), _bad_file(tmp_path, "degenerate-part")]
-    procs = [subprocess.Popen([sys.executable, "-m", "scorepa_viz.cli", "data", "import-mesh", str(f),
+    procs = [subprocess.Popen([sys.executable, "-m", "scorepa_viz", "data", "import-mesh", str(f),
                                "--category", "chair", "--out", str(tmp_path / "x.h5")],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for f in files]
     for f, p in zip(files, procs):

@@ -144,7 +144,7 @@ def save(obj, path: Path) -> Path:
 def cli(*args: str, cwd: Path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     env.pop("SCOREPA_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "scorepa_viz.cli", *map(str, args)], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "scorepa_viz", *map(str, args)], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=300)
 
 

@@ -122,7 +122,7 @@ def test_final_metrics_show_only_at_the_end_of_the_run(session):
     session.show_frame(2)
     assert all("SCD" not in n.label.text for n in session.stage.lanes[0])
     assert "SCD 0" not in p.gui_metrics.content and "|" not in p.gui_metrics.content
-    assert not session.stage._best[0].visible and not p.gui_scd_plot.visible
+    assert not session.stage._best[0].visible  # (the SCD chart may follow the playback: charts.py)
     session.show_frame(session.frames - 1)
     assert "★ best" in session.stage.lanes[0][best].label.text and session.stage._best[0].visible
     assert "QDS" in p.gui_metrics.content and p.gui_scd_plot.visible
@@ -161,7 +161,7 @@ def test_labels_name_the_paper_symbols_in_plain_words_and_carry_hints(session):
               p.gui_sampler):
         assert h.hint, h.label
     assert "PA**: share of parts whose chamfer to the truth is below 0.01" in p.gui_metrics_help.content
-    for h in (p.gui_steps, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr):
+    for h in (p.gui_steps_log, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr):
         assert isinstance(h, viser.GuiSliderHandle), h.label
     assert p.gui_traces.value is False  # trajectories off by default
 

@@ -1,8 +1,10 @@
 """Training: the loop runs, resumes exactly, exports a valid checkpoint, and runs under torchrun."""
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -26,7 +28,7 @@ def train_file(tmp_path_factory):
     return path
 
 
-def cli(*args, module=("-m", "scorepa_viz.cli")):
+def cli(*args, module=("-m", "scorepa_viz")):
     return subprocess.run([sys.executable, *module, *map(str, args)], capture_output=True, text=True, timeout=600)
 
 
@@ -71,7 +73,7 @@ def test_bglobal_trains_and_exports(train_file, tmp_path):
 
 def test_torchrun_data_parallel_with_two_cpu_processes(train_file, tmp_path):
     out = tmp_path / "ddp"
-    r = cli("--standalone", "--nproc_per_node", "2", "-m", "scorepa_viz.cli", "train", "--data", train_file,
+    r = cli("--standalone", "--nproc_per_node", "2", "-m", "scorepa_viz", "train", "--data", train_file,
             "--out", out, "--steps", "3", *TINY, module=("-m", "torch.distributed.run"))
     assert r.returncode == 0, r.stderr[-3000:]
     meta = load_checkpoint(out / "chair.safetensors").meta
@@ -140,6 +142,57 @@ def test_a_second_run_without_resume_or_overwrite_is_refused_and_the_first_is_ke
     assert r.returncode == 0, r.stderr[-2000:]
     steps = [json.loads(l)["step"] for l in (out / "log.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3]
+
+
+def _overwrite_until_logged(args, out, timeout=120.0):
+    """Start `scorepa-viz train ... --overwrite` into `out`; return the process once it has set the earlier
+    run aside and logged a step of its own."""
+    p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", *map(str, args)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    deadline, log = time.monotonic() + timeout, out / "log.jsonl"
+    while not ((out / ".replaced").is_dir() and log.exists() and log.read_text().strip()):
+        assert p.poll() is None, p.communicate()[1][-2000:]
+        assert time.monotonic() < deadline, "the run logged nothing in time"
+        time.sleep(0.05)
+    return p
+
+
+def test_overwrite_keeps_the_earlier_run_aside_until_the_new_one_has_saved(train_file, tmp_path):
+    out = tmp_path / "run"
+    assert cli("train", "--data", train_file, "--out", out, "--steps", "2", *TINY).returncode == 0
+    state, log, export = ((out / n).read_bytes() for n in ("last.pt", "log.jsonl", "chair.safetensors"))
+    # A Ctrl-C before the new run's first save (it saves every 10000 steps) gives the earlier run back.
+    p = _overwrite_until_logged(["train", "--data", train_file, "--out", out, "--steps", "20000", "--save-every",
+                                 "10000", "--overwrite", *TINY], out)
+    assert (out / ".replaced" / "last.pt").read_bytes() == state and not (out / "last.pt").exists()
+    assert (out / "chair.safetensors").read_bytes() == export  # replaced only by the new export, atomically
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "Traceback" not in err, err[-2000:]
+    assert [(out / n).read_bytes() for n in ("last.pt", "log.jsonl", "chair.safetensors")] == [state, log, export]
+    assert not (out / ".replaced").exists()
+    # Once the new run has saved (step 2 of 3, --save-every 2), the earlier run is gone.
+    r = cli("train", "--data", train_file, "--out", out, "--steps", "3", "--save-every", "2", "--overwrite", *TINY)
+    assert r.returncode == 0 and "kept in" in r.stdout, r.stderr[-2000:]
+    assert not (out / ".replaced").exists() and (out / "chair.safetensors").read_bytes() != export
+    assert [json.loads(l)["step"] for l in (out / "log.jsonl").read_text().splitlines()] == [1, 2, 3]
+
+
+def test_an_earlier_run_set_aside_by_a_killed_overwrite_is_refused_then_resumed(train_file, tmp_path):
+    out = tmp_path / "run"
+    assert cli("train", "--data", train_file, "--out", out, "--steps", "4", "--stop-at", "2", *TINY).returncode == 0
+    state = (out / "last.pt").read_bytes()
+    p = _overwrite_until_logged(["train", "--data", train_file, "--out", out, "--steps", "20000", "--save-every",
+                                 "10000", "--overwrite", *TINY], out)
+    p.kill()  # SIGKILL: no clean-up runs; the earlier run stays in .replaced/
+    p.communicate(timeout=60)
+    assert (out / ".replaced" / "last.pt").read_bytes() == state
+    r = cli("train", "--data", train_file, "--out", out, "--steps", "4", *TINY)
+    assert r.returncode == 2 and ".replaced" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    r = cli("train", "--data", train_file, "--out", out, "--steps", "4", "--resume", *TINY)
+    assert r.returncode == 0 and "back in place" in r.stdout and "at step 2" in r.stdout, r.stderr[-2000:]
+    assert not (out / ".replaced").exists()
+    assert [json.loads(l)["step"] for l in (out / "log.jsonl").read_text().splitlines()] == [1, 2, 3, 4]
 
 
 def test_resume_cuts_the_log_back_to_the_resumed_step(train_file, tmp_path):

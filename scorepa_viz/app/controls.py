@@ -6,7 +6,36 @@ session assigns itself (`is_quiet()`) runs no callback, so showing a value never
 
 from __future__ import annotations
 
-from .panels import KNOBS
+import time
+
+import viser
+
+from .panels import KNOBS, log_from_steps, steps_from_log
+
+# Between the two halves of `show_numbers_again`: long enough that the browser applies them as two
+# renders (each batch is sent after viser's ~1/60 s window and GUI-only batches apply on arrival).
+REDISPLAY_S = 0.12
+
+
+def show_numbers_again(session) -> None:
+    """Make every number box show its control's value again: a box emptied or typed into with
+    "abc" goes back to the last valid value, which the server kept and the run uses.
+
+    The browser's box ignores input that is no number and sends nothing, so the server cannot tell
+    which box is blank; and the box redraws only when its value changes. So each value is nudged by
+    one step and put back, in two batches, without running callbacks.
+    """
+    handles = session.panels.number_boxes()
+    values = [h.value for h in handles]
+    for h, v in zip(handles, values):
+        step = h.step if h.step else 1
+        nudged = v + step if (h.max is None or v + step <= h.max) else v - step
+        session._set_quietly(h, type(v)(nudged))
+    session.target.flush()
+    time.sleep(REDISPLAY_S)
+    for h, v in zip(handles, values):
+        session._set_quietly(h, v)
+    session.target.flush()
 
 
 def wire_controls(session) -> None:
@@ -34,12 +63,29 @@ def wire_controls(session) -> None:
                 restart_if_sampling()
 
         handle.on_update(on_number)
+
+    # N's log-scale slider and its number box follow each other; the box holds the value runs use.
+    def on_steps(_) -> None:  # also for values the session shows itself (a link, a config)
+        session._set_quietly(p.gui_steps_log, log_from_steps(int(p.gui_steps.value)))
+
+    def on_steps_log(_) -> None:
+        if not session.is_quiet():
+            steps = steps_from_log(p.gui_steps_log.value)
+            if steps != p.gui_steps.value:
+                p.gui_steps.value = steps  # runs gui_steps' callbacks: clamp, restart, the link
+
+    p.gui_steps.on_update(on_steps)
+    p.gui_steps_log.on_update(on_steps_log)
     for name, handle in p.sampler_handles.items():
         if KNOBS[name].choices:
             handle.on_update(unless_quiet(restart_if_sampling))
     p.gui_compare.on_update(unless_quiet(restart_if_sampling))
 
-    p.gui_sample.on_click(lambda _: session.sample())
+    def on_sample(_) -> None:
+        show_numbers_again(session)
+        session.sample()
+
+    p.gui_sample.on_click(on_sample)
     p.gui_stop.on_click(lambda _: session.stop())
     p.gui_regenerate.on_click(lambda _: session.regenerate())
     p.gui_timeline.on_update(unless_quiet(lambda: None if session.sampling else session.show_frame(int(p.gui_timeline.value))))

@@ -12,18 +12,22 @@ import os
 import subprocess
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 from playwright.sync_api import sync_playwright
 from tqdm import tqdm
 
+from ..atomic import check_output_path
 from ..constants import MAX_SAMPLES
 from ..samplers import SamplerConfig
 from .replay import export_replay, private_server
 from .resources import Resources, load_resources
 from .server import start_viewer
 from .session import Session
-from .video import VideoWriter, capture_video, frame_indices, settle_camera, video_format, video_framing
+from .video import (GIF_FPS, GIF_MAX_FRAMES, RENDER_FPS, VideoWriter, capture_video, frame_indices, plan_video,
+                    settle_camera, video_format, video_framing)
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -47,34 +51,49 @@ def check_chromium(executable: str = CHROMIUM) -> None:
 
 
 def launch_chromium(playwright, profile_dir: str | os.PathLike, size: tuple[int, int], executable: str = CHROMIUM):
-    """Debian's headless chromium (a fresh profile dir) with a page of `size` (width, height).
+    """Debian's headless chromium (a fresh profile dir) with a page of exactly `size` (width, height).
 
+    Device scale 1, so a WIDTHxHEIGHT page renders WIDTHxHEIGHT pixels. Signals are left to us
+    (handle_sigint=False ...): by default Playwright's driver kills the browser on the terminal's
+    Ctrl-C, and the render being waited on then fails with a traceback instead of our clean exit
+    130. (The driver itself ignores SIGINT; the browser runs in its own process group.)
     Raises ValueError when the executable is missing: we never download a browser.
     """
     check_chromium(executable)
     return playwright.chromium.launch_persistent_context(
         str(profile_dir), executable_path=executable, headless=True, args=CHROMIUM_ARGS,
-        viewport={"width": size[0], "height": size[1]})
+        viewport={"width": size[0], "height": size[1]}, device_scale_factor=1,
+        handle_sigint=False, handle_sigterm=False, handle_sighup=False)
 
 
 def record(out: str | os.PathLike | None = None, *, category: str = "chair", shape: int = 0,
            config: SamplerConfig | None = None, samples: int = 4, seed: int = 0, compare: bool = False,
-           every: int = 2, fps: float = 30.0, size: tuple[int, int] = (1280, 720), gif: bool | None = None,
-           checkpoint: str | os.PathLike | None = None, data: str | os.PathLike | None = None,
+           every: int | None = None, frames: int | None = None, duration: float | None = None,
+           fps: float | None = None, render_fps: float | None = RENDER_FPS, size: tuple[int, int] = (1280, 720),
+           gif: bool | None = None, checkpoint: str | os.PathLike | None = None, data: str | os.PathLike | None = None,
            replay_out: str | os.PathLike | None = None, resources: Resources | None = None,
            chromium: str = CHROMIUM, progress: bool = True) -> dict[str, Path]:
     """Sample one test shape and write its video (`out`) and/or its standalone replay folder (`replay_out`).
 
-    config: the sampler (default: SamplerConfig.for_category(category)). compare: two rows, PC and
-    FPC, from the same initial noise. resources: shapes and model to use instead of loading
-    `category`'s (scripts and tests). Returns {"video": path, "replay": folder} for what was written.
-    Raises ValueError (one line) for bad arguments or a missing chromium.
+    The video: a title card, the run, a hold on the result (video.plan_video): `duration` seconds
+    (default 10) or `frames` video frames at `fps` (default 30 for mp4, 10 for GIF), the run spread
+    evenly in log σ(t) with at most `render_fps` distinct renders a second (None: every frame); or
+    `every` n-th update, one frame each. config: the sampler (default: the category's). compare:
+    two rows, PC and FPC, from the same initial noise. resources: shapes and model to use instead
+    of loading `category`'s (scripts and tests). Returns {"video": path, "replay": folder} for what
+    was written. Raises ValueError (one line) for bad arguments, an unwritable `out` (checked before
+    any work) or a missing chromium.
     """
     if out is None and replay_out is None:
         raise ValueError("nothing to write: pass --out FILE (.mp4 / .gif) and/or --replay-out DIR")
     if not 1 <= samples <= MAX_SAMPLES:
         raise ValueError(f"--samples must be in [1, {MAX_SAMPLES}], got {samples}")
-    frame_indices(1, every)  # validates every
+    if sum(v is not None for v in (every, frames, duration)) > 1:
+        raise ValueError("give one of --every, --frames and --duration")
+    if every is not None:
+        frame_indices(1, every)  # validates every
+    if render_fps is not None and not 0 < render_fps <= 120:
+        raise ValueError(f"--render-fps must be in (0, 120], got {render_fps}")
     W, H = size
     if W < 16 or H < 16 or W % 2 or H % 2:
         raise ValueError(f"--size must be even and at least 16x16, got {W}x{H}")
@@ -86,13 +105,26 @@ def record(out: str | os.PathLike | None = None, *, category: str = "chair", sha
             raise ValueError(f"--gif writes a GIF, but --out is {out.name}: name it .gif")
         if not out.suffix:
             out = out.with_suffix(f".{fmt}")
-        VideoWriter(out, fps, fmt)  # validates fps (creates nothing but the folder)
+        fps = fps if fps is not None else (GIF_FPS if fmt == "gif" else 30.0)
+        VideoWriter(out, fps, fmt)  # validates fps (creates nothing)
+        # Validates frames / duration (and the GIF frame budget) on a stand-in run of typical length.
+        stand_in = np.geomspace(25.0, 0.01, 550)
+        plan = plan_video(stand_in, ["predictor"] * 550, fps, frames=frames, duration=duration, every=every,
+                          render_fps=render_fps)
+        if fmt == "gif" and every is None and plan.n_frames > GIF_MAX_FRAMES:
+            raise ValueError(f"a GIF takes at most {GIF_MAX_FRAMES} frames, this one needs {plan.n_frames}: "
+                             f"lower --fps or --duration, or write an mp4")
+        check_output_path(out)
         check_chromium(chromium)
+    fps = fps if fps is not None else 30.0
+    if replay_out is not None:
+        check_output_path(Path(replay_out) / "index.html")
     if resources is None:
         resources = load_resources(category, checkpoint, data, samples=samples)
     if not 0 <= shape < len(resources.shapes):
         raise ValueError(f"--shape must be in [0, {len(resources.shapes) - 1}], got {shape}")
     run = dict(config=config or resources.initial_config(), shape=shape, k=samples, seed=seed, compare=compare)
+    replay_every = every if every is not None else 2
 
     written: dict[str, Path] = {}
     if out is None:  # a replay needs no browser: a session on a client-less server of its own
@@ -101,7 +133,7 @@ def record(out: str | os.PathLike | None = None, *, category: str = "chair", sha
         try:
             session = Session(server, resources)
             _sample(session, run, progress)
-            written["replay"] = _export(session, replay_out, every, fps, progress)
+            written["replay"] = _export(session, replay_out, replay_every, fps, progress)
         finally:
             if session is not None:
                 session.close()
@@ -110,29 +142,61 @@ def record(out: str | os.PathLike | None = None, *, category: str = "chair", sha
 
     viewer = start_viewer(resources, host="127.0.0.1", port=0)
     try:
-        with sync_playwright() as pw, tempfile.TemporaryDirectory(prefix="scorepa-chromium-") as profile:
+        with _quiet_teardown(sync_playwright()) as pw, tempfile.TemporaryDirectory(prefix="scorepa-chromium-") as profile:
             ctx = launch_chromium(pw, profile, (W, H), chromium)
-            try:
+            with _quiet_teardown(_Closing(ctx)):
                 page = ctx.pages[0] if ctx.pages else ctx.new_page()
-                page.goto(viewer.url)
+                # fixedDpr=1: viser's client otherwise lowers its pixel ratio on a slow (software) GPU,
+                # and the frames come out upscaled from 75 % of the size.
+                page.goto(f"{viewer.url}/?fixedDpr=1")
                 session = viewer.wait_for_session(CONNECT_TIMEOUT_S)
+                # The parts neither cast nor receive shadows, so the lights' shadow maps are work for nothing.
+                session.target.scene.configure_default_lights(True, cast_shadow=False)
                 _sample(session, run, progress)
                 cam = session.target.camera
                 position, look_at = video_framing(session, W / H, float(cam.fov))
                 cam.position, cam.look_at = position, look_at  # position first: it drags look_at along
                 settle_camera(session.target)
-                written["video"] = _capture(session, out, every, fps, (W, H), fmt, progress)
+                written["video"] = _capture(session, out, fps, (W, H), fmt, progress, every=every, frames=frames,
+                                            duration=duration, render_fps=render_fps, seed=seed)
                 if replay_out is not None:
-                    written["replay"] = _export(session, replay_out, every, fps, progress)
-            finally:
-                ctx.close()
+                    written["replay"] = _export(session, replay_out, replay_every, fps, progress)
         return written
     finally:
         viewer.stop()
 
 
+class _Closing:
+    """A context manager that closes `thing` on the way out."""
+
+    def __init__(self, thing):
+        self.thing = thing
+
+    def __enter__(self):
+        return self.thing
+
+    def __exit__(self, *exc) -> None:
+        self.thing.close()
+
+
+@contextmanager
+def _quiet_teardown(manager):
+    """Enter `manager`; on the way out after an error or an interrupt, a failing exit (the browser or
+    Playwright's driver already gone) must not replace the exception that is propagating."""
+    value = manager.__enter__()
+    try:
+        yield value
+    except BaseException:
+        try:
+            manager.__exit__(None, None, None)
+        except Exception:
+            pass
+        raise
+    manager.__exit__(None, None, None)
+
+
 def _sample(session: Session, run: dict, progress: bool) -> None:
-    """Sample `run` (Session.sample's arguments) to completion, with a progress bar."""
+    """Sample `run` (Session.sample's arguments) to completion, with a progress bar (drawn when it moves)."""
     session.panels.gui_autoplay.value = False  # the video paces the run itself
     session.sample(**run)
     time.sleep(0.05)
@@ -141,9 +205,10 @@ def _sample(session: Session, run: dict, progress: bool) -> None:
         while session.sampling:
             recs = session.recordings
             if recs:
-                bar.total = sum(r.x.shape[0] - 1 for r in recs)
-                bar.n = sum(r.n_updates for r in recs)
-                bar.refresh()
+                total, n = sum(r.x.shape[0] - 1 for r in recs), sum(r.n_updates for r in recs)
+                if (total, n) != (bar.total, bar.n):  # metrics run after the last update: no redraws then
+                    bar.total, bar.n = total, n
+                    bar.refresh()
             time.sleep(0.1)
         session.wait()
     finally:
@@ -152,12 +217,16 @@ def _sample(session: Session, run: dict, progress: bool) -> None:
         raise RuntimeError(f"sampling did not finish: {session.panels.gui_status.content}")
 
 
-def _capture(session: Session, out: Path, every: int, fps: float, size: tuple[int, int], fmt: str,
-             progress: bool) -> Path:
-    bar = tqdm(total=len(frame_indices(session.frames, every)), desc=f"render {Path(out).name}", unit="frame",
-               disable=not progress)
+def _capture(session: Session, out: Path, fps: float, size: tuple[int, int], fmt: str, progress: bool,
+             **plan) -> Path:
+    bar = tqdm(total=None, desc=f"render {Path(out).name}", unit="frame", disable=not progress)
+
+    def step(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
     try:
-        return capture_video(session, out, every, fps, size, fmt, on_progress=lambda n, _: bar.update(n - bar.n))
+        return capture_video(session, out, fps=fps, size=size, fmt=fmt, on_progress=step, **plan)
     finally:
         bar.close()
 

@@ -110,6 +110,8 @@ def from_query(query: str) -> tuple[LinkState, list[str]]:
                 value = raw if knob.choices else int(raw) if knob.integer else float(raw)
                 knob.check(name, value)
                 sampler[name] = value
+            elif key == "fixedDpr":  # viser's own client setting (headless recording sets it)
+                continue
             else:
                 problems.append(f"unknown link parameter {key!r}")
         except ValueError as e:

@@ -7,6 +7,7 @@ their ranges (`samplers.SAMPLER_KNOBS`): a field added there gets its control he
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields, replace
 
 import viser
@@ -19,7 +20,7 @@ from .pacing import PACES
 REFERENCE_OPTIONS = ("ground truth", "input parts", "both", "none")
 DRAW_OPTIONS = ("meshes", "point clouds")
 POSE_OPTIONS = ("noise-free mean x̄", "with noise x")
-RECORD_SIZES = ("browser window", "1280x720", "1920x1080", "640x360")  # video sizes offered by Record
+RECORD_SIZES = ("browser window", "1280x720", "1280x800", "1920x1080", "640x360")  # video sizes offered by Record
 SEED_MAX = 2**31 - 1
 
 # What the sampler knobs are called on screen (the paper's symbol, then plain words) and what their
@@ -44,12 +45,28 @@ SAMPLER_TEXT: dict[str, tuple[str, str]] = {
 }
 # Sliders (with a number box beside them) for the knobs a teacher slides; the others stay number boxes.
 SLIDER_MARKS: dict[str, tuple] = {
-    "steps": (10, 250, 1000, 2000),
     "corrector_steps": (0, 1, 5, 10),
     "final_corrector_steps": (0, 50, 250, 500),
     "decay": (0, 1, 5, 10),
     "snr": (0.01, 0.2, 1, 2),
 }
+# N spans two and a half decades: a linear slider would give 10..250 a tenth of its track. Its number
+# box keeps the real N; a slider over log10 N sits under it (viser's sliders are linear).
+LOG_N_RANGE = (1.0, 3.31)  # log10 N on the slider: 10 .. 2000 (3.31 is past log10 2000 = 3.301, clamped)
+LOG_N_MARKS = ((1.0, "10"), (2.0, "100"), (round(math.log10(250), 2), "250"), (3.0, "1000"), (3.31, "2000"))
+
+
+def steps_from_log(value: float) -> int:
+    """N at slider position log10 N = value, rounded and kept in 10 .. 2000."""
+    return int(min(max(round(10.0 ** float(value)), 10), 2000))
+
+
+def log_from_steps(steps: int) -> float:
+    """The slider position (log10 N, 2 decimals, in LOG_N_RANGE) that shows N = steps."""
+    lo, hi = LOG_N_RANGE
+    return hi if steps >= 2000 else min(max(round(math.log10(max(steps, 1)), 2), lo), hi)
+
+
 # The other typed-in numbers: what a run is of (K, seed) and how it is shown and recorded.
 VIEW_KNOBS: dict[str, Knob] = {
     "k": Knob("K samples", 1, MAX_SAMPLES, True),
@@ -57,7 +74,8 @@ VIEW_KNOBS: dict[str, Knob] = {
     "speed": Knob("Playback length (s)", 1, 120, step=0.5),
     "trace_len": Knob("Trace length", 2, 60, True),
     "arrow_scale": Knob("Arrow scale", 0.01, 10.0, step=0.05),
-    "record_every": Knob("Every n-th update", 1, 100, True),
+    "record_length": Knob("Video length (s)", 0, 120, step=0.5),
+    "record_every": Knob("Every n-th update (1-100)", 1, 100, True),
     "record_fps": Knob("Video fps", 1, 60, True),
 }
 KNOBS: dict[str, Knob] = {**{name: replace(knob, label=SAMPLER_TEXT[name][0]) for name, knob in SAMPLER_KNOBS.items()},
@@ -112,6 +130,12 @@ class Panels:
                                        SLIDER_MARKS.get(name))
                 self.sampler_handles[name] = handle
                 setattr(self, f"gui_{name}", handle)
+                if name == "steps":
+                    self.gui_steps_log = gui.add_slider(
+                        "N on a log scale", min=LOG_N_RANGE[0], max=LOG_N_RANGE[1], step=0.01,
+                        initial_value=log_from_steps(int(defaults.steps)), marks=LOG_N_MARKS,
+                        hint="Slide N from 10 to 2000 evenly in log10 N (its box shows log10 N; "
+                             "the box above holds N itself)")
             self.gui_k = gui.add_slider(VIEW_KNOBS["k"].label, min=1, max=MAX_SAMPLES, step=1, initial_value=k,
                                         hint="How many assemblies to draw at once, from independent noise. Paper: 10.")
             self.gui_seed = self._control(gui, VIEW_KNOBS["seed"], 0, "The random seed: the same seed redraws the same samples")
@@ -139,7 +163,11 @@ class Panels:
         # Hidden until a recorder is attached (recorder.Recorder, by the viewer), which wires it up.
         self.record_folder = gui.add_folder("Record", expand_by_default=False, visible=False)
         with self.record_folder:
-            self.gui_record_every = self._control(gui, VIEW_KNOBS["record_every"], 2)
+            self.gui_record_length = self._control(gui, VIEW_KNOBS["record_length"], 10.0,
+                                                   "Seconds of video: a title card, the run evenly in log σ(t), a hold "
+                                                   "on the result. 0: one frame per n-th update instead")
+            self.gui_record_every = self._control(gui, VIEW_KNOBS["record_every"], 2,
+                                                  "Used when Video length is 0: every n-th update (and the last), 1 to 100")
             self.gui_record_fps = self._control(gui, VIEW_KNOBS["record_fps"], 30)
             self.gui_record_format = gui.add_dropdown("Video format", ("mp4", "gif"), initial_value="mp4")
             self.gui_record_size = gui.add_dropdown("Video size", RECORD_SIZES, initial_value=RECORD_SIZES[0])
@@ -182,6 +210,12 @@ class Panels:
             return gui.add_slider(knob.label, min=lo, max=hi, step=knob.step, initial_value=value,
                                   marks=tuple(m for m in marks if lo <= m <= hi), hint=hint)
         return gui.add_number(knob.label, value, min=lo, max=hi, step=knob.step, hint=hint)
+
+    def number_boxes(self) -> list[viser.GuiInputHandle]:
+        """Every control with a number box (number inputs and sliders), for `controls.show_numbers_again`."""
+        handles = [*self.number_handles().values(), self.gui_steps_log, self.gui_speed, self.gui_trace_len,
+                   self.gui_arrow_scale, self.gui_record_every, self.gui_record_fps]
+        return [h for h in handles if isinstance(h, (viser.GuiNumberHandle, viser.GuiSliderHandle))]
 
     def number_handles(self) -> dict[str, viser.GuiInputHandle]:
         """The typed-in numbers that define a run, by KNOBS key (the sampler's, K and the seed)."""

@@ -16,7 +16,7 @@ from .panels import RECORD_SIZES
 from .recording import Cancelled
 from .replay import export_replay
 from .session import Session
-from .video import capture_video, frame_indices, parse_size, run_stem
+from .video import GIF_FPS, capture_video, parse_size, run_stem
 
 
 def recordings_dir() -> Path:
@@ -36,19 +36,29 @@ class Recorder:
         p.gui_export_replay.on_click(lambda _: self.export_replay())
 
     def record_video(self) -> bool:
-        """Start recording the run in the background; False (and a notification) when it can't."""
+        """Start recording the run in the background; False (and a notification) when it can't.
+
+        Video length > 0: that many seconds (a title card, the run evenly in log σ(t), a hold on the
+        result); 0: one frame per n-th update. Written atomically under recordings/: the file
+        appears only once it is finished and reads back whole.
+        """
         s = self.session
         if not isinstance(s.target, viser.ClientHandle):
             s.notify("Can't record", "a video is rendered by a browser tab; open the viewer and press Record there.")
             return False
         every, fps = self._every_fps()
+        length = float(self.session.clamped("record_length", s.panels.gui_record_length))
         fmt = s.panels.gui_record_format.value
         size = self._size()
+        if fmt == "gif":  # a GIF frame is a whole palette image: fewer of them keep a 10 s clip under 5 MB
+            fps = min(fps, int(GIF_FPS))
+        plan = dict(every=every) if length <= 0 else dict(duration=length)
         path = recordings_dir() / f"{run_stem(s)}.{fmt}" if s.recordings else None
 
         def work(cancel) -> None:
-            self._status(f"rendering {len(frame_indices(s.frames, every))} frames…", 0.0)
-            capture_video(s, path, every, fps, size, fmt, cancel=cancel.is_set, on_progress=self._progress)
+            self._status("rendering…", 0.0)
+            capture_video(s, path, fps=fps, size=size, fmt=fmt, cancel=cancel.is_set, on_progress=self._progress,
+                          **plan)
             data = path.read_bytes()
             s.target.send_file_download(path.name, data, save_immediately=True)
             self.last_path = path
@@ -108,6 +118,9 @@ class Recorder:
             int(self.session.clamped("record_fps", p.gui_record_fps))
 
     def _size(self) -> tuple[int, int]:
+        """The chosen size; "browser window" is the 3D view's size in device pixels as the tab reports it
+        (viser's client lowers its pixel ratio, to 75 % at worst, on a slow GPU: pick a fixed size for an
+        exact one)."""
         choice = self.session.panels.gui_record_size.value
         if choice == RECORD_SIZES[0]:
             cam = self.session.target.camera
@@ -116,7 +129,7 @@ class Recorder:
         return parse_size(choice)
 
     def _progress(self, done: int, total: int) -> None:
-        self._status(f"frame {done} of {total}…", 100.0 * done / max(total, 1))
+        self._status(f"render {done} of {total}…", 100.0 * done / max(total, 1))
 
     def _status(self, text: str, progress: float) -> None:
         p = self.session.panels

@@ -34,6 +34,10 @@ class Recording:
 
     score_t[i] is the translation part of the score the i-th update was computed from (zero at frame
     0); t, sigma: (frames,); step: (frames,) grid index k; phase: one label per frame.
+    score, move, noise (frames, K, P, 6), zero at frame 0 and where the update had no such term: the
+    whole score of update i (score_t is a view of its first three), its deterministic term (a
+    predictor's drift, a corrector's Langevin step: phase[i] says which) and its injected noise,
+    as the sampler's Step gave them: x[i] = x[i - 1] + move[i] + noise[i] (issue 17's teaching aids).
     """
 
     name: str
@@ -46,16 +50,21 @@ class Recording:
     step: np.ndarray
     phase: list[str]
     n_frames: int = 1
+    score: torch.Tensor | None = None
+    move: torch.Tensor | None = None
+    noise: torch.Tensor | None = None
 
     @classmethod
     def start(cls, name: str, config: SamplerConfig, x_T: torch.Tensor, sigma_T: float) -> "Recording":
         """Preallocate for config.num_updates() updates after the prior draw x_T (K, P, 6)."""
         n = config.num_updates() + 1
         K, P, _ = x_T.shape
+        score = torch.zeros(n, K, P, 6)
         rec = cls(
             name, config,
-            x=torch.zeros(n, K, P, 6), x_mean=torch.zeros(n, K, P, 6), score_t=torch.zeros(n, K, P, 3),
+            x=torch.zeros(n, K, P, 6), x_mean=torch.zeros(n, K, P, 6), score_t=score[..., :3],
             t=np.zeros(n), sigma=np.zeros(n), step=np.zeros(n, dtype=np.int64), phase=["prior"] * n,
+            score=score, move=torch.zeros(n, K, P, 6), noise=torch.zeros(n, K, P, 6),
         )
         rec.x[0] = x_T
         rec.x_mean[0] = x_T
@@ -76,8 +85,17 @@ class Recording:
         i = self.n_frames
         self.x[i] = step.x
         self.x_mean[i] = step.x_mean
+        score = step.score if step.score is not None else score
         if score is not None:
-            self.score_t[i] = score[..., :3]
+            if self.score is not None:
+                self.score[i] = score
+            else:
+                self.score_t[i] = score[..., :3]
+        move = step.drift if step.drift is not None else step.langevin
+        if self.move is not None and move is not None:
+            self.move[i] = move
+        if self.noise is not None and step.noise is not None:
+            self.noise[i] = step.noise
         self.t[i], self.sigma[i], self.step[i], self.phase[i] = step.t, step.sigma, step.step, step.phase
         self.n_frames = i + 1
         return i

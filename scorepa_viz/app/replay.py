@@ -6,17 +6,22 @@ An exported folder is self-contained and can be put on any static web host:
     out_dir/recording.viser   the run: every shown update as one timed batch of pose updates
     out_dir/play.html         opens index.html?playbackPath=recording.viser
     out_dir/README.txt        how to serve it
+    out_dir/replay.html       all of it in one file that opens from disk (double-click, e-mail, slides)
 
 The recording is made on a private, client-less viser server: a Session there adopts the run and
 steps through it, and viser's scene serializer records what it draws (`insert_sleep` between frames).
 Its GUI is not serialized, so a label in the scene carries the caption (step, phase, σ(t)).
 Browsers refuse `fetch` from file:// pages, so the folder must be served over http:
-`scorepa-viz replay DIR` does that on 127.0.0.1.
+`scorepa-viz replay DIR` does that on 127.0.0.1. `replay.html` needs neither: viser's client build is
+one self-contained page (its scripts inlined), and it plays a recording handed to it inline as
+`window.__VISER_EMBED_DATA__` (base64), the mechanism of viser's own `StateSerializer.as_html`
+(viser >= 1.1); so nothing is fetched and the file plays from a file:// address.
 """
 
 from __future__ import annotations
 
 import atexit
+import base64
 import contextlib
 import functools
 import io
@@ -25,6 +30,7 @@ import os
 import shutil
 import tempfile
 import threading
+from html import escape as html_escape
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Callable
@@ -32,19 +38,23 @@ from urllib.parse import quote
 
 import viser
 
+from ..atomic import atomic_path
 from . import scene as sc
+from .address import url_host
 from .recording import Cancelled
 from .resources import Resources
 from .session import Session
 from .video import caption, frame_indices, run_title, video_framing
 
 REPLAY_FILE = "recording.viser"
+REPLAY_HTML = "replay.html"  # the single-file replay
 PLAY_HTML = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>Score-PA replay</title>
 <meta http-equiv="refresh" content="0; url=index.html?playbackPath={file}">
 </head><body><p>Opening the replay… <a href="index.html?playbackPath={file}">click here</a> if nothing happens.
 It must be served over http (e.g. <code>scorepa-viz replay .</code> or <code>python -m http.server</code>
-in this folder); browsers do not load it from a file:// address.</p></body></html>
+in this folder); browsers do not load it from a file:// address. <a href="replay.html">replay.html</a>
+holds the same replay in one file that opens from disk.</p></body></html>
 """
 README = """Score-PA sampling replay ({title})
 
@@ -53,10 +63,12 @@ Played back by viser's own web client (viser {version}); no Python needed to wat
   index.html        viser's client
   {file}  the recorded scene ({frames} frames at {fps:g} fps)
   play.html         opens index.html?playbackPath={file}
+  {html}       the client and the recording in one file: opens straight from disk
 
-Put this folder on any static web host and open play.html, or serve it locally:
+Open {html} in a browser (double-click it, or send it on: it needs nothing else).
+Or put this folder on any static web host and open play.html, or serve it locally:
   scorepa-viz replay .          (or: python -m http.server, then open /play.html)
-Browsers will not load the recording from a file:// address.
+Browsers will not load recording.viser itself from a file:// address; {html} has it inside.
 """
 
 
@@ -77,8 +89,28 @@ def write_replay_dir(data: bytes, out_dir: str | os.PathLike, title: str = "", f
     (out / REPLAY_FILE).write_bytes(data)
     (out / "play.html").write_text(PLAY_HTML.format(file=REPLAY_FILE), encoding="utf-8")
     (out / "README.txt").write_text(README.format(title=title, version=viser.__version__, file=REPLAY_FILE,
-                                                  frames=frames, fps=fps), encoding="utf-8")
+                                                  frames=frames, fps=fps, html=REPLAY_HTML), encoding="utf-8")
+    with atomic_path(out / REPLAY_HTML) as tmp:
+        tmp.write_text(single_file_html(data, title), encoding="utf-8")
     return out
+
+
+def single_file_html(data: bytes, title: str = "") -> str:
+    """One HTML page that plays the serialized .viser recording `data` from disk: viser's client, the recording inline.
+
+    Raises RuntimeError when the installed client build is not one self-contained page (it would load
+    its scripts from beside it, so the file would not stand alone).
+    """
+    page = (client_build() / "index.html").read_text(encoding="utf-8")
+    if "<script src=" in page.replace("'", '"') or "</head>" not in page:
+        raise RuntimeError(f"viser {viser.__version__}'s client is not a single page; "
+                           "a one-file replay needs viser >= 1.1 (the replay folder still works)")
+    inline = (f'<script>window.__VISER_EMBED_DATA__="{base64.b64encode(data).decode("ascii")}";'
+              "window.__VISER_EMBED_CONFIG__={darkMode:false};</script>")
+    if title:
+        page = page.replace("<title>Viser</title>", f"<title>Score-PA replay · {html_escape(title)}</title>", 1)
+    head_end = page.index("</head>")
+    return page[:head_end] + inline + page[head_end:]
 
 
 def private_server() -> viser.ViserServer:
@@ -94,9 +126,22 @@ def export_replay(session: Session, out_dir: str | os.PathLike, every: int = 1, 
                   on_progress: Callable[[int, int], None] | None = None) -> Path:
     """Export the session's run (every `every`-th update and the last, at `fps`) as a replay folder.
 
-    The scene is the session's: same shape, samples, references and teaching aids; for a client
-    session, its current camera view. The last frame is held `hold_s` seconds before the player
-    loops. Raises ValueError without a recorded run, Cancelled when `cancel()` turns true.
+    The folder holds the single-file `replay.html` too. See `record_replay` for what is recorded.
+    Raises ValueError without a recorded run, Cancelled when `cancel()` turns true.
+    """
+    data, title, n = record_replay(session, every, fps, hold_s, cancel, on_progress)
+    return write_replay_dir(data, out_dir, title, n, fps)
+
+
+def record_replay(session: Session, every: int = 1, fps: float = 30.0, hold_s: float = 1.5,
+                  cancel: Callable[[], bool] = lambda: False,
+                  on_progress: Callable[[int, int], None] | None = None) -> tuple[bytes, str, int]:
+    """The session's run as a serialized .viser recording: (its bytes, the run's title, frames recorded).
+
+    The scene is the session's: same shape, samples, references and teaching aids (forward noising
+    included); for a client session, its current camera view. The last frame is held `hold_s`
+    seconds before the player loops. Raises ValueError without a recorded run, Cancelled when
+    `cancel()` turns true.
     """
     if not session.recordings or session.shape is None:
         raise ValueError("nothing to export yet: sample first")
@@ -114,6 +159,10 @@ def export_replay(session: Session, out_dir: str | os.PathLike, every: int = 1, 
     try:
         player = Session(server, one)
         player.adopt_run(session)
+        if session.noising.gui_show.value:  # the forward-noising row, with the same noise and σ
+            player.noising.seed = session.noising.seed
+            player.noising.gui_log_sigma.value = session.noising.gui_log_sigma.value
+            player.noising.gui_show.value = True
         if isinstance(session.target, viser.ClientHandle):  # the view the user (or the video) has
             cam = session.target.camera
             position, look_at = cam.position, cam.look_at
@@ -147,7 +196,7 @@ def export_replay(session: Session, out_dir: str | os.PathLike, every: int = 1, 
         if player is not None:
             player.close()
         server.stop()
-    return write_replay_dir(data, out_dir, title, len(frames), fps)
+    return data, title, len(frames)
 
 
 # -- serving --------------------------------------------------------------------------------------
@@ -197,8 +246,7 @@ def serve_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 0
     handler = functools.partial(_QuietHandler, directory=str(root))
     httpd = ThreadingHTTPServer((host, port), handler)
     threading.Thread(target=httpd.serve_forever, daemon=True, name="scorepa-replay-http").start()
-    shown = "localhost" if host in ("0.0.0.0", "::") else host
-    return httpd, f"http://{shown}:{httpd.server_address[1]}/index.html?playbackPath={quote(name)}"
+    return httpd, f"http://{url_host(host)}:{httpd.server_address[1]}/index.html?playbackPath={quote(name)}"
 
 
 def _with_client(recording: Path) -> Path:

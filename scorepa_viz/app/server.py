@@ -11,7 +11,7 @@ import viser
 
 from ..data.process import ShapeRecord
 from ..samplers import SamplerConfig
-from .address import check_serve_address
+from .address import check_serve_address, url_host
 from .keys import Keys
 from .links import LinkState, Links
 from .recorder import Recorder
@@ -59,9 +59,8 @@ class Viewer:
 
     @property
     def url(self) -> str:
-        host = self.server.get_host()
-        host = "localhost" if host in ("0.0.0.0", "::") else host
-        return f"http://{host}:{self.server.get_port()}"
+        """The address to open: the bound host, or for a wildcard (0.0.0.0) this machine's network address."""
+        return f"http://{url_host(self.server.get_host())}:{self.server.get_port()}"
 
     def recorder_of(self, session: Session) -> Recorder:
         """The Recorder attached to `session`."""

@@ -8,13 +8,31 @@ drawing (the session's `_draw` lock).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import torch
 import viser
 
+from ..geometry import apply_pose7
 from . import scene as sc
+from .pacing import FINAL_PHASES
 from .panels import DRAW_OPTIONS, POSE_OPTIONS, Panels
 from .recording import Recording, RunScores
 from .resources import PreparedShape
+
+
+PANEL_PX = 330  # width of viser's control panel over the right of the canvas, CSS pixels
+# Framing sets this vertical field of view (viser's default is 75 deg): from farther away the back rows
+# shrink less against the front ones, so their screen-sized labels still fit between them.
+FRAME_FOV = math.radians(45.0)
+
+
+def shape_box(shape: PreparedShape) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (3,) the bounding box of `shape`'s assembled ground truth (its real parts), around its origin."""
+    pts = apply_pose7(torch.as_tensor(shape.gt_pose7, dtype=torch.float32), shape.part_pcs[0].float())  # (P, N, 3)
+    pts = pts[shape.valid[0]].reshape(-1, 3).numpy()
+    return pts.min(0).astype(np.float64), pts.max(0).astype(np.float64)
 
 
 class Stage:
@@ -32,6 +50,7 @@ class Stage:
         self._best: list[viser.LineSegmentsHandle] = []
         self._ground: viser.GridHandle | None = None
         self._camera_key: tuple | None = None
+        self._box: tuple | None = None  # (shape, lo, hi): shape_box of the shape shown
 
     # -- references --------------------------------------------------------------------------------
     def show_shape(self, shape: PreparedShape) -> None:
@@ -49,16 +68,17 @@ class Stage:
             nodes.remove()
         s, scene = self.shape, self.scene
         as_mesh = self.as_mesh()
-        gt = sc.AssemblyNodes(scene, "/gt", (-sc.SPACING, 0.0, 0.0), s.geoms, s.colors, as_mesh, "ground truth",
+        layout = self.layout()
+        gt = sc.AssemblyNodes(scene, "/gt", tuple(layout.gt), s.geoms, s.colors, as_mesh, "ground truth",
                               label_y=s.label_y)
         gt.set_poses(s.gt_pose7)
-        inputs = sc.AssemblyNodes(scene, "/input", sc.input_origin(max(len(self.lane_names), 1)), s.geoms, s.colors,
+        inputs = sc.AssemblyNodes(scene, "/input", tuple(layout.inputs), s.geoms, s.colors,
                                   as_mesh, "input parts (canonical frames)", label_y=0.6)
         grid = sc.canonical_grid_positions(s.num_parts)
         inputs.set_poses(np.concatenate([grid, np.tile([1.0, 0, 0, 0], (s.num_parts, 1))], -1))
         self.refs = {"gt": gt, "input": inputs}
         if s.bglobal_pose7 is not None:
-            bg = sc.AssemblyNodes(scene, "/bglobal", (self.k_shown() * sc.SPACING, 0.0, 0.0), s.geoms, s.colors,
+            bg = sc.AssemblyNodes(scene, "/bglobal", tuple(layout.bglobal), s.geoms, s.colors,
                                   as_mesh, s.bglobal_text, label_y=s.label_y)
             bg.set_poses(s.bglobal_pose7)
             self.refs["bglobal"] = bg
@@ -78,6 +98,34 @@ class Stage:
         """Assemblies in the first row: the samples, and B-Global when drawn."""
         return self.k_shown() + (1 if "bglobal" in self.refs else 0)
 
+    def layout(self) -> sc.Layout:
+        """Where everything sits for the current shape, K, rows and references (scene.plan_layout)."""
+        s = self.shape
+        if self._box is None or self._box[0] is not s:
+            self._box = (s, *shape_box(s))
+        _, lo, hi = self._box
+        bglobal = s.bglobal_pose7 is not None and bool(self.panels.gui_bglobal.value)
+        return sc.plan_layout(lo, hi, self.k_shown(), max(len(self.lane_names), 1), bglobal,
+                              s.num_parts if self.input_rows() else 0)
+
+    def sample_origin(self, lane: int, k: int) -> np.ndarray:
+        """(3,) where sample k of a lane sits (its root's position)."""
+        return self.layout().samples[lane, k]
+
+    def place_refs(self, layout: sc.Layout | None = None) -> None:
+        """Move the ground truth, B-Global and the input grid to where `layout` puts them."""
+        layout = layout or self.layout()
+        if "gt" in self.refs:
+            self.refs["gt"].frame.position = tuple(layout.gt)
+            self.refs["input"].frame.position = tuple(layout.inputs)
+        if "bglobal" in self.refs and layout.bglobal is not None:
+            self.refs["bglobal"].frame.position = tuple(layout.bglobal)
+
+    def fit_camera(self, aspect: float, fov: float, panel: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(position, look_at) fitting the whole layout, labels included, into a viewport of `aspect`
+        (width / height) and vertical `fov` (radians), leaving the right `panel` share of its width free."""
+        return sc.fit_camera(self.layout().corners(), aspect, fov, ndc_x=(-0.95, 0.95 - 2 * panel))
+
     def apply_visibility(self) -> None:
         ref = self.panels.gui_reference.value
         if "gt" in self.refs:
@@ -85,11 +133,15 @@ class Stage:
             self.refs["input"].frame.visible = ref in ("input parts", "both")
         if "bglobal" in self.refs:
             self.refs["bglobal"].frame.visible = bool(self.panels.gui_bglobal.value)
+        if self.shape is not None:
+            self.place_refs()
 
     def place_ground(self) -> None:
         if self.shape is None:
             return
-        width, depth, (cx, cz) = sc.ground_extent(self.columns(), max(len(self.lane_names), 1), self.input_rows())
+        lo, hi = self.layout().bounds()
+        (x0, z0), (x1, z1) = lo[[0, 2]] - 0.8, hi[[0, 2]] + 0.8
+        width, depth, (cx, cz) = math.ceil(x1 - x0), math.ceil(z1 - z0), ((x0 + x1) / 2, (z0 + z1) / 2)
         if self._ground is not None:
             self._ground.remove()
         self._ground = self.scene.add_grid("/ground", width=width, height=depth, plane="xz", cell_size=0.25,
@@ -97,19 +149,38 @@ class Stage:
 
     def frame_camera(self, force: bool = False) -> None:
         """Point the camera at the whole layout when the layout changed (or when asked)."""
-        n_lanes = max(len(self.lane_names), 1)
-        key = (self.columns(), n_lanes, self.input_rows())
+        if self.shape is None:
+            return
+        aspect, fov, panel = self._viewport()
+        layout = self.layout()
+        key = (layout.corners().round(3).tobytes(), aspect, fov)  # a new shape, K, row or reference re-frames
         if key == self._camera_key and not force:
             return
         self._camera_key = key
-        position, look_at = sc.camera_for(self.columns(), n_lanes, self.input_rows())
+        position, look_at = self.fit_camera(aspect, fov, panel)
         if isinstance(self.target, viser.ClientHandle):
             # Position first: the client moves the look-at point along with a position change.
+            self.target.camera.fov = fov
             self.target.camera.position = position
             self.target.camera.look_at = look_at
         else:
+            self.target.initial_camera.fov = fov
             self.target.initial_camera.position = position
             self.target.initial_camera.look_at = look_at
+
+    def _viewport(self) -> tuple[float, float, float]:
+        """(aspect, vertical fov, share of the width under the GUI panel) of the client's canvas.
+
+        Before the client has reported its camera (and for a server's initial camera): 1280x800.
+        """
+        width, height = 1280, 800
+        if isinstance(self.target, viser.ClientHandle):
+            try:
+                width, height = self.target.camera.image_width, self.target.camera.image_height
+            except AssertionError:  # no camera message from the browser yet
+                pass
+        width, height = max(int(width), 1), max(int(height), 1)
+        return round(width / height, 3), FRAME_FOV, min(PANEL_PX / width, 0.5)
 
     @property
     def framed(self) -> bool:
@@ -142,21 +213,30 @@ class Stage:
         s = self.shape
         self.lane_names, self._lanes_key = names, key
         trace_len = int(self.panels.gui_trace_len.value)
+        layout = self.layout()
         for l in range(len(names)):
             self.lanes.append([
-                sc.AssemblyNodes(self.scene, f"/lane/{l}/sample/{i}", sc.sample_offset(l, i), s.geoms, s.colors,
+                sc.AssemblyNodes(self.scene, f"/lane/{l}/sample/{i}", tuple(layout.samples[l, i]), s.geoms, s.colors,
                                  self.as_mesh(), self.sample_label(l, i), trace_len=trace_len, arrows=True,
                                  label_y=s.label_y)
                 for i in range(k)
             ])
             self._best.append(self.scene.add_line_segments(
-                f"/best/{l}", sc.best_marker_points(l, 0, s.ground_y), colors=sc.BEST_RGB, thickness=4.0,
+                f"/best/{l}", self._best_points(layout, l, 0), colors=sc.BEST_RGB, thickness=4.0,
                 thickness_units="screen", visible=False))
-        if "bglobal" in self.refs:
-            self.refs["bglobal"].frame.position = (k * sc.SPACING, 0.0, 0.0)
-        self.refs["input"].frame.position = sc.input_origin(len(names))
+        self.place_refs(layout)
         self.place_ground()
         self.frame_camera()
+
+    def _best_points(self, layout: sc.Layout, lane: int, k: int) -> np.ndarray:
+        """(4, 2, 3) a square outline on the ground around sample k's area."""
+        o = layout.samples[lane, k]
+        cx, cz = o[0] + 0.5 * (layout.lo[0] + layout.hi[0]), o[2] + 0.5 * (layout.lo[2] + layout.hi[2])
+        hx, hz = 0.5 * (layout.hi[0] - layout.lo[0]) + 0.12, 0.5 * (layout.hi[2] - layout.lo[2]) + 0.12
+        y = self.shape.ground_y
+        c = np.array([[cx - hx, y, cz - hz], [cx + hx, y, cz - hz], [cx + hx, y, cz + hz], [cx - hx, y, cz + hz]],
+                     dtype=np.float32)
+        return np.stack([c, np.roll(c, -1, axis=0)], axis=1)
 
     def _layout_key(self, k: int, n_lanes: int) -> tuple:
         s = self.shape
@@ -178,29 +258,34 @@ class Stage:
         trace_len = int(p.gui_trace_len.value) if p.gui_traces.value else 0
         arrow_scale = float(p.gui_arrow_scale.value) if p.gui_arrows.value else 0.0
         lines = []
+        _, lo, hi = self._box
         for rec, nodes in zip(recs, self.lanes):
             j = min(frame, rec.n_frames - 1)
-            self._draw_lane(rec, nodes, j, noisy, trace_len, arrow_scale)
+            self._draw_lane(rec, nodes, j, noisy, trace_len, arrow_scale, (lo, hi))
             lines.append((f"**{rec.name}** " if len(recs) > 1 else "") + rec.readout(j))
         return lines
 
     @staticmethod
     def _draw_lane(rec: Recording, nodes: list[sc.AssemblyNodes], j: int, noisy: bool,
-                   trace_len: int, arrow_scale: float) -> None:
+                   trace_len: int, arrow_scale: float, area: tuple[np.ndarray, np.ndarray]) -> None:
+        """Pose a lane's K samples at frame j; parts outside their area (lo, hi) fade, trails only at small σ."""
         pose7 = rec.pose7(j, noisy)  # (K, P, 7)
         centres = None
-        if trace_len > 1 and rec.sigma[j] < sc.TRAIL_SIGMA:
-            # Spread the trace over ~1/8 of the run so it stays visible for any N; only the part of it
-            # at small σ: before that the parts fly across the view and a trail is a long straight line.
-            stride = max(1, (rec.x.shape[0] - 1) // (8 * trace_len))
+        if trace_len > 1 and rec.sigma[j] < sc.TRAIL_SIGMA and rec.phase[j] not in FINAL_PHASES:
+            # Short: spread over ~1/16 of the run whatever N is, and only through frames at small σ,
+            # where the parts settle (before, a trail is a long straight line across the view). None in
+            # the final stage: there the parts barely move and a trail would scribble over the result.
+            stride = max(1, (rec.x.shape[0] - 1) // (16 * trace_len))
             idx = np.arange(j, -1, -stride)[:trace_len][::-1].copy()
             idx = idx[rec.sigma[idx] < sc.TRAIL_SIGMA]
             centres = (rec.x if noisy else rec.x_mean)[idx, :, :, :3].numpy()  # (L', K, P, 3)
         vectors = None
         if arrow_scale > 0 and j > 0:
             vectors = rec.score_t[j].numpy() * (rec.sigma[j] ** 2 * arrow_scale)  # (K, P, 3)
+        fade = sc.fade_level(pose7[..., :3], *area)  # (K, P)
         for k, node in enumerate(nodes):
             node.set_poses(pose7[k])
+            node.set_fade(fade[k])
             node.set_trace(None if centres is None else centres[:, k])
             node.set_arrows(None if vectors is None else pose7[k, :, :3], None if vectors is None else vectors[k])
 
@@ -212,7 +297,7 @@ class Stage:
                 star = "★ best · " if several and k == s.best else ""
                 nodes.label.text = (f"{star}{self.sample_label(l, k)}\n"
                                     f"SCD {s.scd[k]:.4f}\nPA {100 * s.pa[k]:.0f}% · CA {100 * s.ca[k]:.0f}%")
-            self._best[l].points = sc.best_marker_points(l, s.best, self.shape.ground_y)
+            self._best[l].points = self._best_points(self.layout(), l, s.best)
             self._best[l].visible = several
 
     def unmark_scores(self) -> None:

@@ -1,0 +1,154 @@
+"""The layout by shape size, the camera that frames it, fading parts, N's log slider, and number boxes
+that never run with a value the user cannot see (issue 16).
+
+The layout is checked numerically (scene.plan_layout, fit_camera, screen_overlaps); the browser
+tests drive Debian's chromium headless against an in-process viewer with the tiny model.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+
+import numpy as np
+import pytest
+
+from browser_util import TIMEOUT_MS, wait_until
+from scorepa_viz.app import start_viewer
+from scorepa_viz.app import scene as sc
+from scorepa_viz.app.panels import log_from_steps, steps_from_log
+from scorepa_viz.app.stage import FRAME_FOV
+from test_app_browser import number_box, open_viewer
+from test_app_server import tiny_resources
+
+WIDE_TABLE = (np.array([-1.1, -0.35, -0.5]), np.array([1.1, 0.35, 0.5]))  # wider than the old 1.5 spacing
+TALL_CHAIR = (np.array([-0.48, -0.91, -0.53]), np.array([0.48, 0.91, 0.53]))
+FOV, ASPECT = FRAME_FOV, 1.6  # the framing the viewer sets, on a 1280x800 page
+
+
+def boxes_overlap(a: tuple, b: tuple) -> bool:
+    (_, lo1, hi1), (_, lo2, hi2) = a, b
+    return bool(np.all(np.minimum(hi1, hi2) - np.maximum(lo1, lo2) > 1e-9))
+
+
+@pytest.mark.parametrize("box", [WIDE_TABLE, TALL_CHAIR], ids=["wide table", "tall chair"])
+@pytest.mark.parametrize("k, lanes", [(4, 1), (10, 1), (4, 2), (10, 2)])
+def test_no_two_areas_of_the_layout_overlap(box, k, lanes):
+    layout = sc.plan_layout(*box, k, lanes, bglobal=True, input_parts=7)
+    for a, b in itertools.combinations(layout.boxes(), 2):
+        assert not boxes_overlap(a, b), (a[0], b[0])
+
+
+def test_columns_are_spaced_by_the_shape_width():
+    layout = sc.plan_layout(*WIDE_TABLE, 4)
+    pitch = np.diff(layout.samples[0, :, 0])
+    assert np.allclose(pitch, pitch[0]) and pitch[0] > 2.2 > sc.SPACING  # 2.2 wide: the old 1.5 overlapped
+
+
+def test_k10_is_two_rows_of_five_and_compare_rows_sit_further_apart():
+    layout = sc.plan_layout(*TALL_CHAIR, 10)
+    assert layout.cols == 5 and len(set(layout.samples[0, :, 2].round(6))) == 2
+    assert sc.grid_columns(7) == 4 and sc.grid_columns(5) == 5
+    both = sc.plan_layout(*TALL_CHAIR, 4, 2)
+    one_row = sc.row_pitch(TALL_CHAIR[0], TALL_CHAIR[1], *TALL_CHAIR, sc.LABEL_H)
+    assert both.samples[0, 0, 2] - both.samples[1, 0, 2] > one_row  # lanes: a row pitch and more
+
+
+def test_the_input_grid_sits_behind_every_sample_row():
+    layout = sc.plan_layout(*TALL_CHAIR, 10, 2, input_parts=12)
+    assert layout.inputs_hi[2] < (layout.samples[..., 2] + TALL_CHAIR[0][2]).min()
+
+
+@pytest.mark.parametrize("box", [WIDE_TABLE, TALL_CHAIR], ids=["wide table", "tall chair"])
+@pytest.mark.parametrize("k", [1, 4, 10])
+def test_the_camera_fits_everything_and_nothing_overlaps_on_screen(box, k):
+    layout = sc.plan_layout(*box, k, 1, bglobal=True, input_parts=5)
+    window = (-0.95, 0.45)  # the right quarter of the canvas is under the GUI panel
+    position, look_at = sc.fit_camera(layout.corners(), ASPECT, FOV, ndc_x=window)
+    xy = sc.project(layout.corners(), position, look_at, ASPECT, FOV)
+    assert xy[:, 0].min() >= window[0] - 1e-6 and xy[:, 0].max() <= window[1] + 1e-6
+    assert np.abs(xy[:, 1]).max() <= 0.92 + 1e-6
+    assert max(np.ptp(xy[:, 0]) / (window[1] - window[0]), np.ptp(xy[:, 1]) / 1.82) > 0.98  # as close as fits
+    assert sc.screen_overlaps(layout, position, look_at, ASPECT, FOV) == []
+
+
+def test_parts_far_from_their_area_fade():
+    lo, hi = TALL_CHAIR
+    centres = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 9.0, 0.0]])
+    levels = sc.fade_level(centres, lo, hi)
+    assert levels[0] == 0 and levels[1] == 0  # inside, or just outside the margin
+    assert levels[3] == len(sc.FADE_LEVELS) - 1 and 0 < levels[2] <= levels[3]
+
+
+def test_the_log_slider_covers_10_to_2000_and_lands_on_its_marks():
+    assert steps_from_log(1.0) == 10 and steps_from_log(3.31) == 2000 and steps_from_log(0.0) == 10
+    assert log_from_steps(2000) == 3.31 and log_from_steps(10) == 1.0
+    for n in (10, 50, 250, 1000):
+        assert abs(steps_from_log(log_from_steps(n)) - n) <= 0.012 * n
+
+
+# -- in the browser -----------------------------------------------------------------------------------
+@pytest.fixture
+def viewer():
+    v = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
+    yield v
+    v.stop()
+
+
+def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(browser, viewer):
+    page = open_viewer(browser, viewer)
+    try:
+        session = viewer.wait_for_session()
+        p = session.panels
+        p.gui_autoplay.value = False
+        p.gui_steps.value, p.gui_final_corrector_steps.value = 6, 2
+        r = number_box(page, p.gui_snr.label)
+        wait_until(lambda: r.input_value() == f"{p.gui_snr.value:g}")
+        valid = p.gui_snr.value
+        r.fill("abc")  # the browser accepts no letters: the box goes blank and sends nothing
+        r.press("Tab")
+        assert r.input_value() == ""
+        page.get_by_role("button", name="Sample").click()
+        page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
+        assert session.recordings[0].config.snr == valid
+        wait_until(lambda: r.input_value() == f"{valid:g}", timeout=5)  # the box shows what ran
+    finally:
+        page.close()
+
+
+def test_n_on_its_log_slider_follows_the_n_box_both_ways(browser, viewer):
+    page = open_viewer(browser, viewer)
+    try:
+        session = viewer.wait_for_session()
+        p = session.panels
+        box = number_box(page, "N: time steps")
+        box.fill("1000")
+        box.press("Enter")
+        wait_until(lambda: p.gui_steps.value == 1000 and p.gui_steps_log.value == 3.0)
+        p.gui_steps_log.value = 2.0  # as a slide does (server-side assignment runs the same callbacks)
+        assert p.gui_steps.value == 100
+        wait_until(lambda: box.input_value() == "100")
+    finally:
+        page.close()
+
+
+def test_paced_playback_reaches_the_end_and_reveals_the_metrics_in_the_browser(browser, viewer):
+    page = open_viewer(browser, viewer)
+    try:
+        session = viewer.wait_for_session()
+        p = session.panels
+        p.gui_steps.value, p.gui_final_corrector_steps.value, p.gui_k.value = 20, 4, 3
+        p.gui_speed.value, p.gui_loop.value = 2.0, False
+        page.get_by_role("button", name="Sample").click()
+        page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
+        wait_until(lambda: session.playing, timeout=5)
+        assert not session.revealed  # the playback starts over: no verdict yet
+        start = time.perf_counter()
+        wait_until(lambda: not session.playing, timeout=15)
+        assert 1.5 < time.perf_counter() - start < 8  # 2 s of playback, then the hold
+        assert session.frame == session.frames - 1 and session.revealed
+        assert any("★ best" in nodes.label.text for nodes in session.stage.lanes[0])
+        assert "QDS" in p.gui_metrics.content
+    finally:
+        page.close()
