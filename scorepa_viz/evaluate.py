@@ -27,14 +27,12 @@ from tqdm import tqdm
 
 from .assemble import assemble
 from .atomic import OutputError, atomic_path, check_output_path, write_text
-from .baselines import BGlobal
 from .checkpoint import load_checkpoint
 from .data.dataset import collate
 from .data.h5format import ShapeFile
 from .geometry import pose6_to_pose7
 from .metrics import AssemblyMetrics, MetricTotals, assembly_metrics, pairwise_shape_chamfer
 from .metrics_official import BATCH_SIZE, OfficialTotals, official_batch_metrics
-from .model import ScoreNet
 from .paths import REPO_ROOT, default_checkpoint, test_split
 from .samplers import SamplerConfig
 

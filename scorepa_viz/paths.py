@@ -7,7 +7,7 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT_DIR = REPO_ROOT / "checkpoints"
 TEST_SPLIT_DIR = REPO_ROOT / "data" / "test"
-TEST_SPLIT_VERSION = "v2"  # bump when the generator changes the shapes of the fixed test split
+TEST_SPLIT_VERSION = "v3"  # bump when the generator changes the shapes of the fixed test split
 TEST_SPLIT_SEED = 20231120  # fixed seed of the committed test splits (never used for training)
 
 

@@ -1,6 +1,5 @@
 """Processing into the DGL conventions, the HDF5 format, the DGL reader, collate, and bad input."""
 
-import pickle
 import subprocess
 import sys
 

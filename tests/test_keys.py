@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import pytest
 
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import start_viewer

@@ -8,7 +8,6 @@ tests drive Debian's chromium headless against an in-process viewer with the tin
 from __future__ import annotations
 
 import itertools
-import math
 import time
 
 import numpy as np

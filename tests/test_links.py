@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import tyro
 import viser
-import pytest
 
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import Session, start_viewer

@@ -19,7 +19,7 @@ import torch
 import viser
 from PIL import Image
 
-from browser_util import TIMEOUT_MS, wait_until
+from browser_util import TIMEOUT_MS
 from scorepa_viz.app import Resources, Session, start_viewer
 from scorepa_viz.app.teaching import (COLOUR_OPTIONS, MISPLACED_RGB, NO_LABELS, PLACED_RGB, TERM_RGB, label_colors,
                                       placed_parts, split_terms, step_frames, tweedie_pose6)
@@ -288,6 +288,7 @@ def test_each_aid_changes_what_the_browser_draws(browser):
         time.sleep(0.5)
         base = page_pixels(page)
         t = s.teaching
+        t.gui_split_scale.value = 10.0  # a few-update run moves little: arrows of true length are a few pixels
         for handle, on, off, word in ((t.gui_ghost, True, False, None), (t.gui_split, True, False, "residual"),
                                       (t.gui_colour, COLOUR_OPTIONS[1], COLOUR_OPTIONS[0], "not placed")):
             handle.value = on

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import time
 
-import viser
 
 from .panels import KNOBS, log_from_steps, steps_from_log
 

@@ -39,7 +39,6 @@ from urllib.parse import quote
 import viser
 
 from ..atomic import atomic_path
-from . import scene as sc
 from .address import url_host
 from .recording import Cancelled
 from .resources import Resources
@@ -170,8 +169,8 @@ def record_replay(session: Session, every: int = 1, fps: float = 30.0, hold_s: f
             position, look_at = video_framing(session, 16 / 9, math.radians(75.0))
         server.initial_camera.position = position
         server.initial_camera.look_at = look_at
-        K = recs[0].x.shape[1]
-        above = ((K - 1) * sc.SPACING / 2, session.shape.label_y + 0.8, 0.0)  # over the middle of the samples
+        origins = session.stage.layout().samples  # (lanes, K, 3)
+        above = (float(origins[..., 0].mean()), session.shape.label_y + 0.8, float(origins[..., 2].min()))  # over the samples
         label = server.scene.add_label("/replay/caption", "", position=above, anchor="bottom-center",
                                        font_screen_scale=1.1)
 

@@ -16,7 +16,6 @@ import io
 import math
 import time
 import traceback
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
@@ -24,7 +23,6 @@ import viser
 import viser.transforms as vtf
 from PIL import Image, ImageDraw
 
-from . import scene as sc
 from .recording import Cancelled
 from .session import Session
 from .video import _font, run_stem
@@ -72,10 +70,11 @@ def look_at_wxyz(position, look_at, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     return vtf.SO3.from_matrix(np.stack([right, down, forward], axis=1)).wxyz
 
 
-def assembly_camera(lane: int = 0, k: int = 0, centre_y: float = 0.0, aspect: float = 1.0,
+def assembly_camera(origin, centre_y: float = 0.0, aspect: float = 1.0,
                     fov_deg: float = 40.0) -> tuple[np.ndarray, np.ndarray, float]:
-    """(wxyz, position, fov radians) of a 3/4 view of sample k of a row, close enough that its neighbours stay out."""
-    target = np.array(sc.sample_offset(lane, k)) + np.array([0.0, centre_y, 0.0])
+    """(wxyz, position, fov radians) of a 3/4 view of the assembly at `origin` (3,), close enough that
+    its neighbours stay out."""
+    target = np.asarray(origin, np.float64) + np.array([0.0, centre_y, 0.0])
     fov = math.radians(fov_deg)
     # A unit-box shape (diagonal ~1.7) fills ~60% of the narrower side: room for parts still settling.
     half = 0.5 * 1.7 / 0.6
@@ -136,7 +135,7 @@ def filmstrip(session: Session, levels: Sequence[float], panel: tuple[int, int] 
         raise ValueError(f"no sample {k} in row {lane}")
     rec = recs[lane]
     W, H = panel
-    camera = assembly_camera(lane, k, centre_y=0.0, aspect=W / H)
+    camera = assembly_camera(session.stage.sample_origin(lane, k), centre_y=0.0, aspect=W / H)
     frames = nearest_frames(rec.sigma, levels, rec.n_frames)
     panels = []
     shown = session.frame

@@ -32,7 +32,6 @@ import viser
 from PIL import Image, ImageDraw, ImageFont
 
 from ..atomic import MIN_FREE_BYTES, atomic_path, check_output_path
-from . import scene as sc
 from .pacing import PACES, video_frames
 from .recording import PHASE_LABELS, Cancelled, Recording, RunScores
 from .session import Session
@@ -491,25 +490,9 @@ def settle_camera(client: viser.ClientHandle, quiet_s: float = 0.5, timeout_s: f
 
 
 def video_framing(session: Session, aspect: float, fov: float) -> tuple[np.ndarray, np.ndarray]:
-    """(position, look_at) fitting the whole layout into a `aspect` (w / h) frame of vertical `fov`.
-
-    scene.camera_for leaves room for the GUI panel over the right of a ~16:9 page; a video has no
-    panel and may have any aspect, so this centres the layout and fits it both ways.
-    """
-    s, p = session, session.panels
-    k = s.recordings[0].x.shape[1] + (1 if s.res.bglobal is not None and p.gui_bglobal.value else 0)
-    n_lanes = len(s.recordings)
-    rows = s.stage.input_rows()  # the input-parts grid is drawn behind the rows
-    x0, x1 = -sc.SPACING - 0.6, (k - 1) * sc.SPACING + 0.6
-    z_far, z_near = sc.layout_z_range(n_lanes, rows)
-    centre = np.array([(x0 + x1) / 2, 0.0, (z_far + z_near) / 2])
-    tan_v = math.tan(fov / 2)
-    direction = np.array([0.0, 0.45, 1.0]) / math.hypot(0.45, 1.0)  # camera_for's elevation (~24 deg)
-    # Distance to fit the width of the nearest row (it is closer than the centre, so wider on screen),
-    # and the height: the parts and their labels, plus the layout's depth foreshortened.
-    fit_w = (x1 - x0) / (2 * 0.9 * tan_v * aspect) + (z_near - centre[2]) * direction[2]
-    fit_h = (1.8 + 0.45 * (z_near - z_far)) / (2 * 0.9 * tan_v)
-    return centre + max(fit_w, fit_h, 2.8) * direction, centre
+    """(position, look_at) fitting the whole layout, labels included, into a `aspect` (w / h) frame of
+    vertical `fov`: the stage's own fit, with no GUI panel to leave room for."""
+    return session.stage.fit_camera(aspect, fov)
 
 
 def _render(session: Session, frame: int, size: tuple[int, int], camera: tuple, twice: bool) -> np.ndarray:
