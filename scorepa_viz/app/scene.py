@@ -164,52 +164,6 @@ def canonical_grid_positions(n_parts: int, cols: int = INPUT_COLS) -> np.ndarray
     return np.stack([(idx % cols) * INPUT_SPACING, np.zeros(n_parts), -(idx // cols) * INPUT_SPACING], -1)
 
 
-def sample_offset(lane: int, k: int) -> tuple[float, float, float]:
-    return (k * SPACING, 0.0, -lane * LANE_GAP)
-
-
-def input_origin(n_lanes: int) -> tuple[float, float, float]:
-    """Where the input-parts grid starts: behind the last sampler row."""
-    return (0.0, 0.0, -(n_lanes - 1) * LANE_GAP - INPUT_GAP)
-
-
-def layout_z_range(n_lanes: int, inputs_rows: int) -> tuple[float, float]:
-    """(z of the farthest content, z of the nearest) of the whole layout, part extents included."""
-    far = -(n_lanes - 1) * LANE_GAP - 0.6
-    if inputs_rows:
-        far = input_origin(n_lanes)[2] - (inputs_rows - 1) * INPUT_SPACING - 0.6
-    return far, 0.6
-
-
-def camera_for(k: int, n_lanes: int, inputs_rows: int) -> tuple[np.ndarray, np.ndarray]:
-    """(position, look_at) framing k assemblies per row (reference column included) in n_lanes rows."""
-    x_min, x_max = -SPACING - 0.6, (k - 1) * SPACING + 0.6
-    z_far, z_near = layout_z_range(n_lanes, inputs_rows)
-    width, depth = x_max - x_min, z_near - z_far
-    # Look a little right of the middle: the GUI panel covers the right of the viewport.
-    centre = np.array([(x_min + x_max) / 2 + 0.15 * width, 0.0, (z_far + z_near) / 2])
-    # 75 deg vertical fov on a ~16:9 viewport: a row of width W fits at distance ~0.6 W; margin for the panel.
-    dist = max(2.6, 0.75 * width, 0.9 * depth)
-    return centre + np.array([0.0, 0.45 * dist, dist]), centre
-
-
-def best_marker_points(lane: int, k: int, ground_y: float) -> np.ndarray:
-    """(4, 2, 3) line segments: a square outline on the ground under sample k of a lane."""
-    x, _, z = sample_offset(lane, k)
-    h = 0.65
-    c = np.array([[x - h, ground_y, z - h], [x + h, ground_y, z - h], [x + h, ground_y, z + h], [x - h, ground_y, z + h]],
-                 dtype=np.float32)
-    return np.stack([c, np.roll(c, -1, axis=0)], axis=1)
-
-
-def ground_extent(k: int, n_lanes: int, inputs_rows: int) -> tuple[float, float, tuple[float, float]]:
-    """(width along x, depth along z, (x centre, z centre)) of a ground grid under the whole layout."""
-    x0, x1 = -SPACING - 1.0, (k - 1) * SPACING + 1.0
-    z_far, z_near = layout_z_range(n_lanes, inputs_rows)
-    z0, z1 = z_far - 0.5, z_near + 0.5
-    return math.ceil(x1 - x0) + 2.0, math.ceil(z1 - z0) + 2.0, ((x0 + x1) / 2, (z0 + z1) / 2)
-
-
 # -- layout by the shape's size ----------------------------------------------------------------------
 @dataclass(frozen=True)
 class Layout:
