@@ -17,3 +17,14 @@ def browser(tmp_path_factory):
         ctx = launch(pw, tmp_path_factory.mktemp("profile"))
         yield ctx
         ctx.close()
+
+
+@pytest.fixture
+def viewer():
+    """A viewer on a free local port over three fake chairs and the AssemblingModel stand-in."""
+    from scorepa_viz.app import start_viewer
+    from test_app_server import tiny_resources
+
+    v = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
+    yield v
+    v.stop()

@@ -11,13 +11,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 from PIL import Image
 
 from browser_util import TIMEOUT_MS, wait_until
-from scorepa_viz.app import start_viewer
 from scorepa_viz.samplers import SamplerConfig
-from test_app_server import tiny_resources
 
 
 def number_box(page, label: str):
@@ -40,13 +37,6 @@ def screenshot_at(page, session, frame: int, path: Path) -> np.ndarray:
     time.sleep(0.5)  # a few animation frames for the renderer
     png = page.screenshot(path=str(path))
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.float32)
-
-
-@pytest.fixture
-def viewer():
-    v = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
-    yield v
-    v.stop()
 
 
 def open_viewer(browser, viewer):

@@ -14,12 +14,10 @@ import numpy as np
 import pytest
 
 from browser_util import TIMEOUT_MS, wait_until
-from scorepa_viz.app import start_viewer
 from scorepa_viz.app import scene as sc
 from scorepa_viz.app.panels import log_from_steps, steps_from_log
 from scorepa_viz.app.stage import FRAME_FOV
 from test_app_browser import number_box, open_viewer
-from test_app_server import tiny_resources
 
 WIDE_TABLE = (np.array([-1.1, -0.35, -0.5]), np.array([1.1, 0.35, 0.5]))  # wider than the old 1.5 spacing
 TALL_CHAIR = (np.array([-0.48, -0.91, -0.53]), np.array([0.48, 0.91, 0.53]))
@@ -88,13 +86,6 @@ def test_the_log_slider_covers_10_to_2000_and_lands_on_its_marks():
 
 
 # -- in the browser -----------------------------------------------------------------------------------
-@pytest.fixture
-def viewer():
-    v = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
-    yield v
-    v.stop()
-
-
 def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(browser, viewer):
     page = open_viewer(browser, viewer)
     try:

@@ -113,6 +113,25 @@ def test_a_finished_run_plays_back_by_itself_for_the_chosen_length(session):
     assert session.frame == session.frames - 1
 
 
+def test_a_run_that_ends_before_its_sample_call_returns_still_plays_back(session, monkeypatch):
+    """The Sample callback holds the session's control lock until it returns; a tiny run can finish
+    sooner (seen under load in the browser). Its playback must wait for the lock, not be skipped."""
+    worker = session._worker
+    start = worker.start
+
+    def start_and_finish(*args, **kw):  # the run ends while `sample` still holds _control
+        start(*args, **kw)
+        worker.thread.join(timeout=1.0)
+
+    monkeypatch.setattr(worker, "start", start_and_finish)
+    session.panels.gui_loop.value = False
+    run_to_end(session, steps=5, final=2)
+    deadline = time.monotonic() + 5
+    while not session.playing and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert session.playing  # the default playback lasts 10 s
+
+
 def test_final_metrics_show_only_at_the_end_of_the_run(session):
     p = session.panels
     p.gui_autoplay.value = False

@@ -9,7 +9,6 @@ faults (a full disk, Ctrl-C mid-record) follow issue 18: one line, no partial fi
 from __future__ import annotations
 
 import hashlib
-import io
 import os
 import re
 import signal
@@ -25,7 +24,7 @@ import pytest
 import viser
 from PIL import Image
 
-from browser_util import TIMEOUT_MS, launch, wait_until
+from browser_util import TIMEOUT_MS, launch, page_pixels, wait_until
 from scorepa_viz.app import Session, start_viewer
 from scorepa_viz.app.headless import record
 from scorepa_viz.app.recorder import Recorder
@@ -345,7 +344,7 @@ def test_exported_replay_plays_in_chromium_without_python_behind_it(recorded, br
         page.get_by_label("Show scene tree").first.wait_for(timeout=TIMEOUT_MS)  # viser's playback bar
         page.locator("canvas").first.wait_for(timeout=TIMEOUT_MS)
         time.sleep(2.0)  # let the player reach the assembled frames
-        shot = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(np.float32)
+        shot = page_pixels(page)
         assert shot[: int(0.85 * shot.shape[0])].std() > 10, "the replay shows a blank scene"
     finally:
         page.close()

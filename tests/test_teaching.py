@@ -7,7 +7,6 @@ that each aid changes what chromium draws.
 
 from __future__ import annotations
 
-import io
 import sys
 import time
 from dataclasses import replace
@@ -17,9 +16,8 @@ import numpy as np
 import pytest
 import torch
 import viser
-from PIL import Image
 
-from browser_util import TIMEOUT_MS
+from browser_util import TIMEOUT_MS, settled_pixels, wait_for_pixels
 from scorepa_viz.app import Resources, Session, start_viewer
 from scorepa_viz.app.teaching import (COLOUR_OPTIONS, MISPLACED_RGB, NO_LABELS, PLACED_RGB, TERM_RGB, label_colors,
                                       placed_parts, split_terms, step_frames, tweedie_pose6)
@@ -268,36 +266,34 @@ def test_semantic_colours_follow_the_labels_and_say_so_when_the_data_has_none(as
 
 
 # -- in chromium ----------------------------------------------------------------------------------------
-def page_pixels(page) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(np.float32)
-
-
 def test_each_aid_changes_what_the_browser_draws(browser):
     viewer = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
     page = browser.new_page()
     try:
-        page.goto(viewer.url)
+        page.goto(f"{viewer.url}/?fixedDpr=1")  # viser's client would lower its resolution when rendering is slow
         page.get_by_role("button", name="Sample").wait_for(timeout=TIMEOUT_MS)
         s = viewer.wait_for_session()
         s.sample(SamplerConfig(**SMALL), k=2, compare=False)
         assert s.wait(60) and s.state == "done"
         s.stop()  # no playback under the screenshots
-        frame = 4
+        # A late predictor update: the parts are near their places (in view, not faded), and the
+        # update still moves them; its arrows are scaled to about one unit.
+        rec = s.recordings[0]
+        frame = max(f for f in range(1, rec.n_frames) if rec.phase[f] == "predictor" and rec.sigma[f] > 0.05)
+        t = s.teaching
+        longest = max(float(term.vector[:, t.split_part(), :3].norm(dim=-1).max()) for term in split_terms(rec, frame))
+        t.gui_split_scale.value = float(np.clip(1.0 / longest, 0.1, 20.0))
         s.show_frame(frame)
         page.get_by_text(f"update {frame} of", exact=False).first.wait_for(timeout=TIMEOUT_MS)
-        time.sleep(0.5)
-        base = page_pixels(page)
-        t = s.teaching
-        t.gui_split_scale.value = 10.0  # a few-update run moves little: arrows of true length are a few pixels
+        base = settled_pixels(page)
         for handle, on, off, word in ((t.gui_ghost, True, False, None), (t.gui_split, True, False, "residual"),
                                       (t.gui_colour, COLOUR_OPTIONS[1], COLOUR_OPTIONS[0], "not placed")):
             handle.value = on
             if word:
                 page.get_by_text(word, exact=False).first.wait_for(timeout=TIMEOUT_MS)
-            time.sleep(0.8)
-            shown = page_pixels(page)
-            assert np.abs(shown - base).mean() > 0.05, f"{handle.label} changed nothing on screen"
+            wait_for_pixels(page, base)  # fails when the aid draws nothing within 30 s
             handle.value = off
+            wait_for_pixels(page, base, changed=False)  # the aid is gone before the next one is judged
     finally:
         page.close()
         viewer.stop()

@@ -356,7 +356,7 @@ class Session:
             self._set_status(f"error: {e}")
             self.notify("Sampling failed", f"{type(e).__name__}: {e}", error=True)
         finally:
-            self._after_run()
+            self._after_run(cancel)
 
     def _sample_loop(self, job: Job, cancel: threading.Event) -> None:
         run = Run(job, self.res.model)
@@ -406,7 +406,7 @@ class Session:
         self._set_status(f"done — {updates} updates in {elapsed:.1f} s "
                          f"({self.stats['updates_per_s']:.0f} updates/s, {self.stats['frames_per_s']:.0f} frames/s streamed)")
 
-    def _after_run(self) -> None:
+    def _after_run(self, cancel: threading.Event) -> None:
         if isinstance(self.target, viser.ViserServer):
             _drop_spent_removals(self.target)
         _return_freed_memory()
@@ -416,14 +416,20 @@ class Session:
             self._prepare_timeline(running=False)
             if self.state == "done" and self.panels.gui_record_status.content.startswith("Sample first"):
                 self.panels.gui_record_status.content = "Ready: record this run."
-        # Play the finished run back at a watchable pace. Never wait for _control here: whoever holds it
-        # may be joining this thread; if it is taken, a new run or a stop is on its way anyway.
-        if self.state == "done" and self.panels.gui_autoplay.value and self._control.acquire(blocking=False):
-            try:
-                if not self._worker.cancel.is_set() and not self.closed and self.frames > 1:
-                    self._start_player(0)
-            finally:
-                self._control.release()
+        # Play the finished run back at a watchable pace. _control may be held by whoever is joining this
+        # thread (a stop or a new run: they set `cancel` first, and then the playback is not wanted), or
+        # by the `sample` call that started this run and has not returned yet (a tiny run can finish
+        # first): wait for it in slices, giving up as soon as `cancel` is set.
+        if self.state != "done" or not self.panels.gui_autoplay.value:
+            return
+        while not self._control.acquire(timeout=0.05):
+            if cancel.is_set() or self.closed:
+                return
+        try:
+            if not cancel.is_set() and not self.closed and self.frames > 1:
+                self._start_player(0)
+        finally:
+            self._control.release()
 
     def _show_scores(self, frames: np.ndarray) -> None:
         """Per-sample labels, the best-sample outline, the metrics table and the two charts."""
