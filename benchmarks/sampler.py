@@ -8,7 +8,8 @@ Cases, each timed on the same random-weight network in the same process:
                is timed beside it.
 "before" is the pre-issue-14 path: the plain score (`ScoreNet.score_autograd`, run without grad)
 and the loop as it was (`_before_fpc` below: sigma, masks and norms recomputed at every update).
-"after" is the shipped path (`ScoreNet.score` without grad, `samplers.sample_final`).
+"after" is the shipped path (`ScoreNet.score` without grad, `samplers.sample_final`); "after,
+--precision bf16" the same with the edge matmuls in bfloat16 (`ScoreNet.set_edge_precision`).
 "reference" is the per-edge score computed the official way (`score_reference`).
 
 For each case: seconds (median after a warm-up run), ms per update, the FLOPs of one update
@@ -22,6 +23,7 @@ minus the time a plain matmul (measured in this run) needs for the same FLOPs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -100,6 +102,16 @@ def run_once(path: str, model: ScoreNet, cond, config: SamplerConfig, gen: torch
     score = score or {"after": model.score, "reference": model.score_reference}[path]
     fn = lambda x, t: score(x, t, cond)  # noqa: E731
     return sample_final(fn, model.sde, initial_state(model.sde, valid, gen), valid, config, gen)
+
+
+@contextlib.contextmanager
+def edge_precision(model: ScoreNet, precision: str):
+    """The model's edge matmuls in `precision` for the block (ScoreNet.set_edge_precision), fp32 after."""
+    model.set_edge_precision(precision)
+    try:
+        yield
+    finally:
+        model.set_edge_precision("fp32")
 
 
 def timed(fn, repeats: int) -> float:
@@ -212,6 +224,9 @@ def main() -> None:
             for path in ("before", "after"):
                 s = timed(lambda r: run_once(path, model, cond, config, torch.Generator().manual_seed(r)), args.repeats)
                 rows.append(row(f"{name}, {path}", s, U, flops, gf_mm))
+            with edge_precision(model, "bf16"):
+                s = timed(lambda r: run_once("after", model, cond, config, torch.Generator().manual_seed(r)), args.repeats)
+            rows.append(row(f"{name}, after, --precision bf16", s, U, flops, gf_mm))
             if K == 10:
                 s = timed(lambda r: run_once("reference", model, cond, config, torch.Generator().manual_seed(r)),
                           args.reference_repeats)
@@ -237,6 +252,10 @@ def main() -> None:
             s = timed(lambda r: [run_once(path, small, c, config, torch.Generator().manual_seed(r)) for c, _ in shapes],
                       max(1, args.repeats // 2))
             rows.append(row(f"eval-shaped (10 shapes, K 10), {path}", s, U, flops, gf_mm))
+        with edge_precision(small, "bf16"):
+            s = timed(lambda r: [run_once("after", small, c, config, torch.Generator().manual_seed(r)) for c, _ in shapes],
+                      max(1, args.repeats // 2))
+        rows.append(row("eval-shaped (10 shapes, K 10), after, --precision bf16", s, U, flops, gf_mm))
         groups = part_count_buckets(list(EVAL_PARTS))
         conds = [batched_condition(small, g, 10) for g in groups]
         flops_b = sum(update_flops(small, c) for c in conds)
@@ -251,12 +270,22 @@ def main() -> None:
         notes["qds_scd_seconds_10_shapes_kdtree"] = round(s, 4)
     before = {r["case"].rsplit(", ", 1)[0]: r["seconds"] for r in rows if r["case"].endswith("before")}
     after = {r["case"].rsplit(", ", 1)[0]: r["seconds"] for r in rows if r["case"].endswith("after")}
+    bf16 = {r["case"].split(", after")[0]: r["seconds"] for r in rows if r["case"].endswith("bf16")}
     batched = [r["seconds"] for r in rows if "padded batches" in r["case"]]
     after["eval-shaped (10 shapes, K 10)"] = min([after["eval-shaped (10 shapes, K 10)"]] + batched)
     speedups = {k: round(before[k] / after[k], 2) for k in before}  # eval-shaped: the faster of its "after" rows
-    targets = {"10 samples <= 0.9 s": after["10 samples"] <= 0.9, "1 sample <= 0.2 s": after["1 sample"] <= 0.2,
-               "eval-shaped >= 1.5x": speedups["eval-shaped (10 shapes, K 10)"] >= 1.5}
-    result = {"rows": rows, "speedup_after_over_before": speedups, "targets_met": targets,
+    speedups_bf16 = {k: round(before[k] / bf16[k], 2) for k in before}
+    targets, misses = {}, {}
+    for label, times, ups in (("fp32 (default)", after, speedups), ("--precision bf16", bf16, speedups_bf16)):
+        for goal, met, miss in (
+                ("10 samples <= 0.9 s", times["10 samples"] <= 0.9, f"{times['10 samples'] - 0.9:+.3f} s"),
+                ("1 sample <= 0.2 s", times["1 sample"] <= 0.2, f"{times['1 sample'] - 0.2:+.3f} s"),
+                ("eval-shaped >= 1.5x", ups["eval-shaped (10 shapes, K 10)"] >= 1.5,
+                 f"{ups['eval-shaped (10 shapes, K 10)'] - 1.5:+.2f}x")):
+            targets[f"{goal}, {label}"] = met
+            misses[f"{goal}, {label}"] = miss  # time over the target (+) or under it (-); speed-up over 1.5x
+    result = {"rows": rows, "speedup_after_over_before": speedups, "speedup_bf16_over_before": speedups_bf16,
+              "targets_met": targets, "target_margins": misses,
               "matmul_gflops": round(gf_mm, 1), "updates": U, "threads": args.threads, **notes,
               "torch": torch.__version__, "cpu_count": os.cpu_count()}
     head = f"{'case':<48}{'s':>8}{'ms/upd':>9}{'MFLOP/upd':>11}{'GFLOP/s':>9}{'overhead ms/upd':>17}"
@@ -267,7 +296,9 @@ def main() -> None:
               f"{r['gflops']:>9.1f}{r['overhead_ms_per_update']:>17.3f}")
     print(f"plain matmul: {gf_mm:.1f} GFLOP/s; {U} updates; {args.threads} threads")
     print("speed-up after / before:", speedups)
-    print("targets:", {k: ("met" if v else "missed") for k, v in targets.items()})
+    print("speed-up after bf16 / before:", speedups_bf16)
+    for k, v in targets.items():
+        print(f"target {k}: {'met' if v else 'MISSED'} ({misses[k]})")
     for k, v in notes.items():
         print(f"{k}: {v}")
     if args.json:

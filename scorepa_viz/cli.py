@@ -116,6 +116,7 @@ class View:
     seed: int = 0  # seed of each tab's first run.
     compare: bool = False  # start in "Compare PC vs FPC" (two rows from the same noise).
     autostart: bool = False  # sample as soon as a tab opens (a link's ?autostart=1 does the same).
+    precision: Literal["fp32", "bf16"] = "fp32"  # bf16: the network's edge matmuls in bfloat16, faster on CPUs with AMX (README, speed).
 
     def start_state(self) -> LinkState:
         """What each tab opens with (a link's query string goes on top of it)."""
@@ -131,7 +132,8 @@ class View:
         run_viewer(category=self.category, checkpoint=self.checkpoint, data=self.data, host=self.host,
                    port=self.port, bglobal_checkpoint=self.bglobal_checkpoint, samples=self.samples,
                    max_fps=self.max_fps, allow_remote=self.allow_remote,
-                   sampler=sampler_config(self.sampler, self.category), start=self.start_state())
+                   sampler=sampler_config(self.sampler, self.category), start=self.start_state(),
+                   precision=self.precision)
 
 
 # -- data ----------------------------------------------------------------------------------------
@@ -266,7 +268,8 @@ def eval_cmd(category: Category = "chair", checkpoint: Optional[Path] = None,
              json_out: Annotated[Optional[Path], tyro.conf.arg(aliases=("--json",))] = None,
              threads: Optional[int] = None, methods: Optional[tuple[str, ...]] = None,
              protocol: Literal["ours", "official", "both"] = "ours", official_batch_size: int = BATCH_SIZE,
-             predictions_out: Optional[Path] = None, sampler: SamplerFlags = SamplerFlags()) -> None:
+             predictions_out: Optional[Path] = None, precision: Literal["fp32", "bf16"] = "fp32",
+             sampler: SamplerFlags = SamplerFlags()) -> None:
     """Evaluate on the fixed test split: Table 1 form (Score-PA FPC-300 and B-Global), or Table 2 (--sampler-sweep).
 
     Args:
@@ -284,12 +287,13 @@ def eval_cmd(category: Category = "chair", checkpoint: Optional[Path] = None,
         protocol: ours (scorepa_viz.metrics), official (the authors' test code, quirks included) or both.
         official_batch_size: shapes per batch of the official protocol, whose CA takes the best of K per batch.
         predictions_out: write every sample's predicted poses to this HDF5 file (written atomically).
+        precision: fp32 (exact) or bf16: the network's edge matmuls in bfloat16, faster on CPUs with AMX (README, speed).
         sampler: the Score-PA rows' knobs (Table 2 varies the sampler and N around them).
     """
     check_outputs(json_out, predictions_out)
     run_evaluation(category, checkpoint, bglobal_checkpoint, data, samples, sampler_sweep, shapes, seed, json_out,
                    threads, methods, protocol, official_batch_size, predictions_out,
-                   sampler=sampler_config(sampler, category))
+                   sampler=sampler_config(sampler, category), precision=precision)
 
 
 # -- record / replay --------------------------------------------------------------------------------

@@ -156,11 +156,12 @@ def run_evaluation(category: str = "chair", checkpoint: Optional[Path] = None,
                    json_out: Optional[Path] = None, threads: Optional[int] = None,
                    methods: Optional[tuple[str, ...]] = None, protocol: str = "ours",
                    official_batch_size: int = BATCH_SIZE, predictions_out: Optional[Path] = None,
-                   sampler: SamplerConfig | None = None) -> list[dict]:
+                   sampler: SamplerConfig | None = None, precision: str = "fp32") -> list[dict]:
     """Evaluate on the fixed test split, print the tables, write what was asked; returns the result rows.
 
     The arguments are `scorepa-viz eval`'s (see cli.eval_cmd); sampler: the Score-PA rows' knobs
-    (default: SamplerConfig.for_category(category)).
+    (default: SamplerConfig.for_category(category)); precision: the score network's edge matmuls
+    (`ScoreNet.set_edge_precision`).
     """
     if samples < 1:
         raise ValueError(f"--samples must be >= 1, got {samples}")
@@ -177,6 +178,7 @@ def run_evaluation(category: str = "chair", checkpoint: Optional[Path] = None,
     file = ShapeFile(data, category=category, load_meshes=False)
     ckpt = checkpoint or default_checkpoint(category)
     loaded = load_checkpoint(ckpt, category=category, kind="score")
+    loaded.model.set_edge_precision(precision)
     _check_part_count(file, loaded.model, data)
     results = []
     rows = table2_methods(category, sampler=sampler) if sampler_sweep else table1_methods(category, sampler)
@@ -222,7 +224,7 @@ def run_evaluation(category: str = "chair", checkpoint: Optional[Path] = None,
                     "bglobal_checkpoint": project_path(bg_path) if used_bglobal else None,
                     "bglobal_checkpoint_sha256": sha256_file(bg_path) if used_bglobal else None,
                     "samples": samples, "seed": seed, "shapes": results[0]["shapes"] if results else 0,
-                    "threads": torch.get_num_threads(), "diversity_points_per_part": DIVERSITY_POINTS,
+                    "threads": torch.get_num_threads(), "precision": precision, "diversity_points_per_part": DIVERSITY_POINTS,
                     "form": "table2" if sampler_sweep else "table1", "protocols": list(protocols),
                     "official_batch_size": official_batch_size, "official_match_seed": seed + 2,
                     "predictions_out": project_path(predictions_out) if predictions_out else None,

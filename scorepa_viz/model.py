@@ -42,6 +42,8 @@ class NetConfig:
 
 
 GRAPHS = ("official", "self-loops")
+EDGE_PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}  # None: the network's own dtype
+BF16_MIN_EDGES = 400  # B x P x P; K = 10 of a 10-part shape is 1000 (0.76 s against 1.04 s), K = 1 is 100 (slower)
 INSTANCE_LABELS = ("official", "rank")
 
 
@@ -201,20 +203,32 @@ class EdgeConv(nn.Module):
         return out if valid is None else out.masked_fill(~valid[..., None], 0.0)
 
     def aggregate_inference(self, centre: torch.Tensor, neigh: torch.Tensor, invalid: torch.Tensor | None,
-                            blocked: torch.Tensor | None) -> torch.Tensor:
+                            blocked: torch.Tensor | None, no_self: bool = False,
+                            weight: torch.Tensor | None = None) -> torch.Tensor:
         """`aggregate` without autograd, in fewer passes over the (B, P, P, H) edge tensor.
 
         invalid: (B, P, 1) padded parts, or None; blocked: (B, P, P, 1) float, -inf on the edges that
-        carry no message (`~edge_mask`) and 0 elsewhere, or None. In-place ReLU and mask (an add of
-        -inf: a broadcast masked_fill_ is 5x slower), and lin2's bias added after the max:
-        max_j (m_j + b) = max_j m_j + b exactly, as float rounding is monotonic.
+        carry no message (`~edge_mask`) and 0 elsewhere, or None; no_self: the only blocked edges are
+        the self-loops (the official graph without padding), written as -inf on the diagonal alone
+        instead of an add over every edge. In-place ReLU and mask (an add of -inf: a broadcast
+        masked_fill_ is 5x slower), and lin2's bias added after the max: max_j (m_j + b) =
+        max_j m_j + b exactly, as float rounding is monotonic. weight: lin2's (H, out) weight in the
+        dtype to compute the edges in (default: lin2.weight.T); with bfloat16 the edge tensor and its
+        matmul run in bfloat16 and the result comes back in centre's dtype.
         """
         B, P, H = centre.shape
+        dtype = centre.dtype
+        if weight is None:
+            weight = self.lin2.weight.T
         edge = (centre[:, :, None, :] + neigh[:, None, :, :]).relu_()  # (B, P_i, P_j, H)
-        msg = (edge.view(-1, H) @ self.lin2.weight.T).view(B, P, P, -1)  # (B, P_i, P_j, out)
-        if blocked is not None:
-            msg.add_(blocked)
-        out = msg.amax(dim=2).add_(self.lin2.bias)
+        if weight.dtype != dtype:  # summed and rectified in float32 (bfloat16 elementwise ops are slower), then cast
+            edge = edge.to(weight.dtype)
+        msg = (edge.view(-1, H) @ weight).view(B, P, P, -1)  # (B, P_i, P_j, out)
+        if no_self:
+            msg.diagonal(dim1=1, dim2=2).fill_(float("-inf"))
+        elif blocked is not None:
+            msg.add_(blocked.to(msg.dtype))
+        out = msg.amax(dim=2).to(dtype).add_(self.lin2.bias)
         return out if invalid is None else out.masked_fill_(invalid, 0.0)
 
     def split_weights(self, widths: tuple[int, ...]) -> list[torch.Tensor]:
@@ -294,6 +308,19 @@ class ScoreNet(nn.Module):
         in_dim = F + F + F + I  # [h, time embedding, part feature, instance label]
         outs = [F] * (config.num_edgeconv - 1) + [6]
         self.convs = nn.ModuleList(EdgeConv(in_dim, F, o) for o in outs)
+        # The dtype of the edge MLP's second matmul in the no-grad score (`set_edge_precision`), None for
+        # the network's own; not stored in checkpoints.
+        self.edge_dtype: torch.dtype | None = None
+
+    def set_edge_precision(self, precision: str) -> None:
+        """"fp32" (default: the exact function) or "bf16": the no-grad score builds its (B, P, P, H)
+        edge tensors and runs their matmul, nine tenths of a sampler update's arithmetic, in bfloat16,
+        about 8x the float32 matmul rate on a CPU with AMX, once the batch has at least BF16_MIN_EDGES
+        edges (see the README's speed section). Training (autograd) is unaffected; the shipped
+        checkpoints were trained under bfloat16 autocast."""
+        if precision not in EDGE_PRECISIONS:
+            raise ValueError(f"unknown precision {precision!r}; expected one of {tuple(EDGE_PRECISIONS)}")
+        self.edge_dtype = EDGE_PRECISIONS[precision]
 
     # -- conditioning --------------------------------------------------------------------------
     def encode_parts(self, part_pcs: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -386,23 +413,35 @@ class ScoreNet(nn.Module):
         cache = cond.cache
         if "blocked" not in cache:
             cache["invalid"] = None if cond.all_valid else ~cond.valid[..., None]  # (B, P, 1)
+            # The official graph on unpadded shapes of 2+ parts blocks the self-loops alone.
+            cache["no_self"] = cond.all_valid and cond.graph == "official" and P >= 2
             blocked = None
-            if cond.edges is not None:  # (B, P, P, 1): -inf where no message, 0 elsewhere
+            if cond.edges is not None and not cache["no_self"]:  # (B, P, P, 1): -inf where no message, 0 elsewhere
                 blocked = torch.zeros(cond.edges.shape + (1,), dtype=poses.dtype, device=poses.device)
                 blocked.masked_fill_(~cond.edges[..., None], float("-inf"))
             cache["blocked"] = blocked
             w_h = cond.layer_weights[0]  # (F, 2H)
             cache["pose_weight"] = self.pose_encoder.weight.T @ w_h  # (6, 2H)
             cache["static0"] = cond.cond_terms[0] + self.pose_encoder.bias @ w_h  # (B, P, 2H)
-        invalid, blocked = cache["invalid"], cache["blocked"]
+        # bfloat16 pays on large edge tensors only: below BF16_MIN_EDGES the casts cost more than the matmul saves.
+        low = self.edge_dtype if B * P * P >= BF16_MIN_EDGES else None
+        if cache.get("edge_dtype", False) != low:
+            cache["edge_dtype"] = low
+            cache["edge_weights"] = [conv.lin2.weight.T if low is None else conv.lin2.weight.T.to(low)
+                                     for conv in self.convs]
+            cache["node_weights"] = [w if low is None else w.to(low) for w in cond.layer_weights]
+        invalid, blocked, no_self = cache["invalid"], cache["blocked"], cache["no_self"]
         t_terms, scale = self.time_terms(t, cond)
         # Node terms: a plain matmul and in-place adds (addmm with a (B * P, 2H) addend is slower).
         terms = (poses.reshape(B * P, -1) @ cache["pose_weight"]).view(B, P, -1).add_(cache["static0"])
         for k, conv in enumerate(self.convs):
             if k:
-                terms = (h @ cond.layer_weights[k]).view(B, P, -1).add_(cond.cond_terms[k])
+                w = cache["node_weights"][k]
+                terms = (h.to(w.dtype) @ w).to(h.dtype) if low is not None else h @ w
+                terms = terms.view(B, P, -1).add_(cond.cond_terms[k])
             centre, neigh = terms.add_(t_terms[k]).chunk(2, dim=-1)  # (B, P, H) each
-            out = conv.aggregate_inference(centre, neigh, invalid, blocked)  # (B, P, out)
+            out = conv.aggregate_inference(centre, neigh, invalid, blocked, no_self,
+                                           cache["edge_weights"][k])  # (B, P, out)
             if k < len(self.convs) - 1:
                 h = out.relu_().flatten(0, 1)  # (B * P, F)
         return out / scale

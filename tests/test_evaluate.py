@@ -74,7 +74,8 @@ def test_a_shape_with_more_parts_than_the_model_takes_is_a_clear_error(setup, tm
 
 def test_protocol_both_prints_both_tables_and_tags_every_row(setup, tmp_path):
     out = tmp_path / "both.json"
-    r = run_eval(setup, "--protocol", "both", "--methods", "fpc-300", "--shapes", "1", "--json", out)
+    r = run_eval(setup, "--protocol", "both", "--methods", "fpc-300", "--shapes", "1", "--json", out,
+                 "--precision", "bf16")
     assert r.returncode == 0, r.stderr[-2000:]
     res = json.loads(out.read_text())
     assert [(m["method"], m["protocol"]) for m in res["results"]] == [("fpc-300", "ours"), ("fpc-300", "official")]
@@ -83,6 +84,7 @@ def test_protocol_both_prints_both_tables_and_tags_every_row(setup, tmp_path):
     assert "protocol: ours" in r.stdout and "protocol: official" in r.stdout
     settings = res["settings"]
     assert settings["protocols"] == ["ours", "official"] and "git_commit" in settings
+    assert settings["precision"] == "bf16"
     assert settings["data"] == "chair.h5" and settings["checkpoint"] == "chair.safetensors"  # outside the project: names only
     assert not any(isinstance(v, str) and v.startswith("/") for v in settings.values())
 

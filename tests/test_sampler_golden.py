@@ -161,6 +161,56 @@ def test_inference_score_equals_the_autograd_score_and_its_time_cache_follows_t(
         assert torch.all(fast[:, 4] == 0)
 
 
+def _unpadded_condition(model: ScoreNet, rows: int, parts: int = 5):
+    """The golden shape's clouds on `parts` real parts (no padding), repeated `rows` times."""
+    gen = torch.Generator().manual_seed(11)
+    pcs = torch.randn(1, parts, 64, 3, generator=gen)
+    instance = torch.zeros(1, parts, 20)
+    instance[0, 1, 0] = instance[0, 2, 1] = 1
+    with torch.no_grad():
+        return model.condition(pcs, instance, torch.ones(1, parts, dtype=torch.bool)).repeat(rows)
+
+
+def test_inference_score_without_padding_blocks_only_the_self_loops_and_equals_the_autograd_score():
+    model = golden_model().float()
+    cond = _unpadded_condition(model, rows=3)
+    poses = torch.randn(3, 5, 6, generator=torch.Generator().manual_seed(4))
+    t = torch.full((3,), 0.4)
+    with torch.no_grad():
+        fast = model.score(poses, t, cond)
+    assert cond.cache["no_self"] and cond.cache["blocked"] is None  # the diagonal is written, no (B, P, P) mask
+    with torch.enable_grad():
+        plain = model.score_autograd(poses, t, cond)
+    assert torch.allclose(fast, plain.detach(), rtol=1e-5, atol=1e-6)
+
+
+def test_bf16_edges_stay_close_to_fp32_and_apply_only_to_large_batches():
+    from scorepa_viz.model import BF16_MIN_EDGES
+
+    model = golden_model().float()
+    rows = BF16_MIN_EDGES // 25 + 1  # 5 parts: rows x 25 edges, just over the threshold
+    big, small = _unpadded_condition(model, rows), _unpadded_condition(model, 1)
+    poses = torch.randn(rows, 5, 6, generator=torch.Generator().manual_seed(5))
+    t = torch.full((rows,), 0.3)
+    with torch.no_grad():
+        exact = model.score(poses, t, big)
+        model.set_edge_precision("bf16")
+        try:
+            low = model.score(poses, t, big)
+            assert big.cache["edge_weights"][0].dtype == torch.bfloat16 and low.dtype == torch.float32
+            one = model.score(poses[:1], t[:1], small)
+            assert small.cache["edge_dtype"] is None  # 25 edges: float32, the casts would cost more
+        finally:
+            model.set_edge_precision("fp32")
+        again = model.score(poses, t, big)
+    assert torch.allclose(one, exact[:1], rtol=1e-5, atol=1e-6)  # float32 (another batch size: rounding only)
+    assert torch.equal(again, exact)  # back to the exact function
+    err = (low - exact).norm() / exact.norm()
+    assert 0 < err < 0.03, err  # bfloat16 keeps 8 bits of mantissa: about 1 % through three layers
+    with pytest.raises(ValueError, match="precision"):
+        model.set_edge_precision("fp16")
+
+
 def test_shapes_batched_with_their_own_noise_sample_what_they_sample_alone():
     from scorepa_viz.samplers import ShapeNoise
 

@@ -10,6 +10,7 @@ from typing import Sequence
 import viser
 
 from ..data.process import ShapeRecord
+from ..model import EDGE_PRECISIONS
 from ..samplers import SamplerConfig
 from .address import check_serve_address, url_host
 from .keys import Keys
@@ -110,6 +111,7 @@ def run_viewer(
     allow_remote: bool = False,
     sampler: SamplerConfig | None = None,
     start: LinkState | None = None,
+    precision: str = "fp32",
 ) -> Viewer:
     """Serve the interactive viewer for a category's test split; prints the URL to open.
 
@@ -120,16 +122,21 @@ def run_viewer(
     permit a host other than loopback (see `address.check_serve_address`). sampler: the knobs each
     tab starts from (default: SamplerConfig.for_category(category)). start: the shape, seed, K, compare
     and autostart each tab opens with (links.LinkState; a link's query string goes on top).
+    precision: the score network's edge matmuls, "fp32" or "bf16" (`ScoreNet.set_edge_precision`).
     Raises ValueError for a bad host, port or max_fps before anything is loaded; DatasetError /
     CheckpointError (ValueError subclasses) with a clear message on bad inputs.
     """
     warning = check_serve_address(host, port, allow_remote)
+    if precision not in EDGE_PRECISIONS:
+        raise ValueError(f"--precision must be one of {tuple(EDGE_PRECISIONS)}, got {precision!r}")
     if not max_fps > 0:
         raise ValueError(f"--max-fps must be > 0, got {max_fps}")
     if warning:
         print(warning, flush=True)
     res = load_resources(category, checkpoint, data, bglobal_checkpoint, shapes, samples=samples, max_fps=max_fps,
                          sampler=sampler)
+    if precision != "fp32":
+        res.model.set_edge_precision(precision)
     viewer = start_viewer(res, host, port, start)
     print(f"Score-PA viewer ({category}, {len(res.shapes)} test shapes): open {viewer.url}", flush=True)
     if not block:
