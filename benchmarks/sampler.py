@@ -12,7 +12,7 @@ and the loop as it was (`_before_fpc` below: sigma, masks and norms recomputed a
 --precision bf16" the same with the edge matmuls in bfloat16 (`ScoreNet.set_edge_precision`).
 "reference" is the per-edge score computed the official way (`score_reference`).
 
-For each case: seconds (median after a warm-up run), ms per update, the FLOPs of one update
+For each case: seconds (median after a warm-up run; a case's before / after / bf16 runs take turns), ms per update, the FLOPs of one update
 (torch.utils.flop_counter), the achieved GFLOP/s, and the per-update overhead: time per update
 minus the time a plain matmul (measured in this run) needs for the same FLOPs.
 `--compile` adds torch.compile (inductor) of the score, with its warm-up cost.
@@ -23,7 +23,6 @@ minus the time a plain matmul (measured in this run) needs for the same FLOPs.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import statistics
@@ -104,14 +103,27 @@ def run_once(path: str, model: ScoreNet, cond, config: SamplerConfig, gen: torch
     return sample_final(fn, model.sde, initial_state(model.sde, valid, gen), valid, config, gen)
 
 
-@contextlib.contextmanager
-def edge_precision(model: ScoreNet, precision: str):
-    """The model's edge matmuls in `precision` for the block (ScoreNet.set_edge_precision), fp32 after."""
+def with_precision(model: ScoreNet, precision: str, fn):
+    """fn() with the model's edge matmuls in `precision` (ScoreNet.set_edge_precision), fp32 after."""
     model.set_edge_precision(precision)
     try:
-        yield
+        return fn()
     finally:
         model.set_edge_precision("fp32")
+
+
+def timed_together(fns: dict, repeats: int) -> dict:
+    """Median seconds of each fn(r) over `repeats` rounds after one warm-up round, the fns taking turns
+    within each round: on a shared machine whose speed drifts by tens of percent over minutes, rows
+    timed side by side compare fairly where rows timed one block after another do not."""
+    times = {name: [] for name in fns}
+    for r in range(repeats + 1):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn(r)
+            if r:
+                times[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(ts) for name, ts in times.items()}
 
 
 def timed(fn, repeats: int) -> float:
@@ -221,12 +233,12 @@ def main() -> None:
         for K, name in ((10, "10 samples"), (1, "1 sample")):
             cond, _ = make_condition(model, 10, K, seed=0)
             flops = update_flops(model, cond)
-            for path in ("before", "after"):
-                s = timed(lambda r: run_once(path, model, cond, config, torch.Generator().manual_seed(r)), args.repeats)
+            runs = {path: (lambda r, path=path: run_once(path, model, cond, config, torch.Generator().manual_seed(r)))
+                    for path in ("before", "after")}
+            runs["after, --precision bf16"] = lambda r: with_precision(
+                model, "bf16", lambda: run_once("after", model, cond, config, torch.Generator().manual_seed(r)))
+            for path, s in timed_together(runs, args.repeats).items():
                 rows.append(row(f"{name}, {path}", s, U, flops, gf_mm))
-            with edge_precision(model, "bf16"):
-                s = timed(lambda r: run_once("after", model, cond, config, torch.Generator().manual_seed(r)), args.repeats)
-            rows.append(row(f"{name}, after, --precision bf16", s, U, flops, gf_mm))
             if K == 10:
                 s = timed(lambda r: run_once("reference", model, cond, config, torch.Generator().manual_seed(r)),
                           args.reference_repeats)
@@ -248,14 +260,11 @@ def main() -> None:
         small = ScoreNet(SHIPPED).eval()
         shapes = [make_condition(small, p, 10, seed=i) for i, p in enumerate(EVAL_PARTS)]
         flops = sum(update_flops(small, c) for c, _ in shapes)
-        for path in ("before", "after"):
-            s = timed(lambda r: [run_once(path, small, c, config, torch.Generator().manual_seed(r)) for c, _ in shapes],
-                      max(1, args.repeats // 2))
+        runs = {path: (lambda r, path=path: [run_once(path, small, c, config, torch.Generator().manual_seed(r))
+                                             for c, _ in shapes]) for path in ("before", "after")}
+        runs["after, --precision bf16"] = lambda r: with_precision(small, "bf16", lambda: runs["after"](r))
+        for path, s in timed_together(runs, max(1, args.repeats // 2)).items():
             rows.append(row(f"eval-shaped (10 shapes, K 10), {path}", s, U, flops, gf_mm))
-        with edge_precision(small, "bf16"):
-            s = timed(lambda r: [run_once("after", small, c, config, torch.Generator().manual_seed(r)) for c, _ in shapes],
-                      max(1, args.repeats // 2))
-        rows.append(row("eval-shaped (10 shapes, K 10), after, --precision bf16", s, U, flops, gf_mm))
         groups = part_count_buckets(list(EVAL_PARTS))
         conds = [batched_condition(small, g, 10) for g in groups]
         flops_b = sum(update_flops(small, c) for c in conds)
