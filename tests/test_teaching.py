@@ -315,7 +315,7 @@ def _screenshots(out: Path, category: str = "chair", shape: int = 12, seed: int 
         with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
             ctx = launch(pw, Path(profile), (1600, 900))
             page = ctx.new_page()
-            page.goto(viewer.url)
+            page.goto(f"{viewer.url}/?fixedDpr=1")
             page.get_by_role("button", name="Sample").wait_for(timeout=120_000)
             s = viewer.wait_for_session()
             s.panels.gui_autoplay.value = False
@@ -323,18 +323,21 @@ def _screenshots(out: Path, category: str = "chair", shape: int = 12, seed: int 
             s.sample(SamplerConfig.for_category(category), shape=shape, k=4, seed=seed, compare=False)
             assert s.wait(600) and s.state == "done"
             rec, t = s.recordings[0], s.teaching
-            time.sleep(1.0)
-            for note in page.locator(".mantine-Notification-closeButton").all():
-                try:
-                    note.click(timeout=2000)
-                except Exception:  # it closed itself meanwhile
-                    pass
+
+            def close_notices() -> None:  # chromium's "Software WebGL" notice can come at any time
+                for note in page.locator(".mantine-Notification-closeButton").all():
+                    try:
+                        note.click(timeout=2000)
+                    except Exception:  # it closed itself meanwhile
+                        pass
 
             def shot(frame: int, name: str, text: str) -> None:
                 s.show_frame(frame)
                 page.get_by_text(f"update {frame} of", exact=False).first.wait_for(timeout=60_000)
                 page.get_by_text(text, exact=False).first.scroll_into_view_if_needed()
                 time.sleep(1.5)
+                close_notices()
+                time.sleep(0.5)
                 page.screenshot(path=str(out / name))
                 print(f"{name}: update {frame}, σ(t) = {rec.sigma[frame]:.3g}")
 
