@@ -32,13 +32,16 @@ def main() -> None:
     ap.add_argument("--window", type=int, default=100)
     args = ap.parse_args()
     fig, ax = plt.subplots(figsize=(7, 4))
-    for run in map(Path, args.runs):
+    runs = list(map(Path, args.runs))
+    names = [run.name for run in runs]
+    for run in runs:
         log = run / "log.jsonl"
         if not log.exists():
             print(f"skip {run}: no log.jsonl")
             continue
         steps, means = window_means(log, args.window)
-        ax.plot(steps, means, label=run.name)
+        # Two runs of one category (runs/v3/lamp, runs/v4/lamp) are told apart by their folder's parent.
+        ax.plot(steps, means, label=run.name if names.count(run.name) == 1 else f"{run.parent.name}/{run.name}")
         print(f"{run.name}: " + ", ".join(f"{m:.1f}" for m in means[4::5]) + f" (every {5 * args.window} steps)")
     ax.set_xlabel("optimiser step")
     ax.set_ylabel(f"DSM loss (mean over {args.window} steps)")
