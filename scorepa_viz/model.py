@@ -313,11 +313,12 @@ class ScoreNet(nn.Module):
         self.edge_dtype: torch.dtype | None = None
 
     def set_edge_precision(self, precision: str) -> None:
-        """"fp32" (default: the exact function) or "bf16": the no-grad score builds its (B, P, P, H)
-        edge tensors and runs their matmul, nine tenths of a sampler update's arithmetic, in bfloat16,
-        about 8x the float32 matmul rate on a CPU with AMX, once the batch has at least BF16_MIN_EDGES
-        edges (see the README's speed section). Training (autograd) is unaffected; the shipped
-        checkpoints were trained under bfloat16 autocast."""
+        """"fp32" (default: the exact function) or "bf16": the no-grad score casts its (B, P, P, H)
+        edge tensors (summed and rectified in float32) to bfloat16 for their matmul, nine tenths of a
+        sampler update's arithmetic, and runs the node-term matmuls in bfloat16 too: about 8x the
+        float32 matmul rate on a CPU with AMX, used once the batch has at least BF16_MIN_EDGES edges
+        (see the README's speed section). Training (autograd) is unaffected; the shipped checkpoints
+        were trained under bfloat16 autocast."""
         if precision not in EDGE_PRECISIONS:
             raise ValueError(f"unknown precision {precision!r}; expected one of {tuple(EDGE_PRECISIONS)}")
         self.edge_dtype = EDGE_PRECISIONS[precision]
