@@ -57,9 +57,9 @@ def settled_pixels(page, timeout: float = 30.0) -> np.ndarray:
 def wait_for_pixels(page, base: np.ndarray, changed: bool = True, min_pixels: int = 100,
                     timeout: float = 30.0) -> int:
     """Screenshot until more than `min_pixels` pixels differ visibly from `base` (changed), or at most
-    a fifth of that (not changed: edges may re-rasterise a few pixels apart); return that count. A new kind of scene node costs a shader compile in software
-    WebGL, seconds on a loaded machine, so a fixed sleep is not enough. Fails (AssertionError) after
-    `timeout` seconds."""
+    a fifth of that (not changed: edges may re-rasterise a few pixels apart); return that count.
+    A new kind of scene node costs a shader compile in software WebGL, seconds on a loaded machine,
+    so a fixed sleep is not enough. Fails (AssertionError) after `timeout` seconds."""
     deadline = time.monotonic() + timeout
     while True:
         n = changed_pixels(page_pixels(page), base)

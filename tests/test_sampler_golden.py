@@ -162,7 +162,8 @@ def test_inference_score_equals_the_autograd_score_and_its_time_cache_follows_t(
 
 
 def _unpadded_condition(model: ScoreNet, rows: int, parts: int = 5):
-    """The golden shape's clouds on `parts` real parts (no padding), repeated `rows` times."""
+    """A shape of `parts` real parts (no padding; seeded random clouds of 64 points, two equivalent
+    parts), its condition repeated `rows` times."""
     gen = torch.Generator().manual_seed(11)
     pcs = torch.randn(1, parts, 64, 3, generator=gen)
     instance = torch.zeros(1, parts, 20)
