@@ -127,14 +127,8 @@ def timed_together(fns: dict, repeats: int) -> dict:
 
 
 def timed(fn, repeats: int) -> float:
-    """Median seconds of `repeats` calls of fn(r) after one warm-up call."""
-    times = []
-    for r in range(repeats + 1):
-        t0 = time.perf_counter()
-        fn(r)
-        if r:
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    """Median seconds of `repeats` calls of fn(r) after one warm-up call (`timed_together` of one fn)."""
+    return timed_together({"fn": fn}, repeats)["fn"]
 
 
 def update_flops(model: ScoreNet, cond) -> int:
