@@ -131,13 +131,15 @@ def test_paced_playback_reaches_the_end_and_reveals_the_metrics_in_the_browser(b
         p.gui_steps.value, p.gui_final_corrector_steps.value, p.gui_k.value = 20, 4, 3
         p.gui_speed.value, p.gui_loop.value = 2.0, False
         page.get_by_role("button", name="Sample").click()
-        page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
-        wait_until(lambda: session.playing, timeout=5)
-        assert not session.revealed  # the playback starts over: no verdict yet
+        # Watch the server, not the browser, for the playback: it lasts 3.5 s, and a loaded machine can
+        # draw the "done" status later than that. The browser is checked once the playback has ended.
+        wait_until(lambda: session.playing, timeout=TIMEOUT_MS / 1000)
+        assert session.state == "done" and not session.revealed  # the playback starts over: no verdict yet
         start = time.perf_counter()
         wait_until(lambda: not session.playing, timeout=15)
         assert 1.5 < time.perf_counter() - start < 8  # 2 s of playback, then the hold
         assert session.frame == session.frames - 1 and session.revealed
+        page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
         assert any("★ best" in nodes.label.text for nodes in session.stage.lanes[0])
         assert "QDS" in p.gui_metrics.content
     finally:
