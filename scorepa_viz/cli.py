@@ -356,8 +356,8 @@ def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127
         httpd, url = serve_replay(path, host, port)
     except OSError as e:  # the port is taken, say
         raise ValueError(f"can't serve on {host}:{port} ({e.strerror or e})") from None
-    print(f"serving {path} — open {url}  (Ctrl-C to stop)", flush=True)
     try:
+        print(f"serving {path} — open {url}  (Ctrl-C to stop)", flush=True)
         wait_for_interrupt()
     finally:
         httpd.shutdown()

@@ -522,11 +522,11 @@ def test_eval_outputs_are_checked_up_front(tmp_path, disks):
         check_outputs(tmp_path / "same", tmp_path / "same")
 
 
-def test_a_remote_host_with_allow_remote_warns_who_can_reach_it_and_prints_the_real_address():
-    from scorepa_viz.app.address import url_host
-
-    p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", "--category", "chair", "--host", "0.0.0.0",
-                          "--allow-remote", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def _viewer_until_its_address(args: list[str], signum: int = signal.SIGINT, delay: float = 0.0):
+    """Start `scorepa-viz` with `args`, read stdout up to the "open http" line, wait `delay` s, send
+    `signum`; (stdout lines, stderr, exit status, seconds from the signal to the exit)."""
+    p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", *args], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
     lines = []
     try:
         deadline = time.time() + 90
@@ -535,9 +535,30 @@ def test_a_remote_host_with_allow_remote_warns_who_can_reach_it_and_prints_the_r
             if not line:
                 break
             lines.append(line.strip())
+        time.sleep(delay)
     finally:
-        p.send_signal(signal.SIGINT)
+        p.send_signal(signum)
+        sent = time.perf_counter()
         _, err = p.communicate(timeout=60)
+    return lines, err, p.returncode, time.perf_counter() - sent
+
+
+@pytest.mark.parametrize("signum, delay", [(signal.SIGINT, 0.0), (signal.SIGINT, 1.0), (signal.SIGTERM, 1.0)])
+def test_the_viewer_stops_on_a_signal_at_any_moment_with_one_line_and_130_or_143(signum, delay):
+    # At once: the signal can land while the address is still being printed, before the wait.
+    lines, err, status, took = _viewer_until_its_address(["--category", "chair", "--port", "0"], signum, delay)
+    assert any("open http://127.0.0.1:" in line for line in lines), lines
+    assert status == 128 + signum, err[-2000:]
+    assert err.strip().splitlines() == [f"scorepa-viz: interrupted ({signal.Signals(signum).name})"], err[-2000:]
+    assert took < 30
+
+
+def test_a_remote_host_with_allow_remote_warns_who_can_reach_it_and_prints_the_real_address():
+    from scorepa_viz.app.address import url_host
+
+    lines, err, status, _ = _viewer_until_its_address(["--category", "chair", "--host", "0.0.0.0",
+                                                       "--allow-remote", "--port", "0"])
+    assert status == 130, err[-2000:]
     warning = next(line for line in lines if line.startswith("warning: serving on 0.0.0.0"))
     assert "every network" in warning and "no access control" in warning and url_host("0.0.0.0") in warning
     url = re.search(r"open (http://\S+)", "\n".join(lines)).group(1)

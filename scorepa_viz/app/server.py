@@ -138,20 +138,21 @@ def run_viewer(
     if precision != "fp32":
         res.model.set_edge_precision(precision)
     viewer = start_viewer(res, host, port, start)
-    print(f"Score-PA viewer ({category}, {len(res.shapes)} test shapes): open {viewer.url}", flush=True)
-    if not block:
-        return viewer
-    try:
-        wait_for_interrupt()
-    finally:
+    try:  # the print too: a Ctrl-C the instant the address is read may land before the wait
+        print(f"Score-PA viewer ({category}, {len(res.shapes)} test shapes): open {viewer.url}", flush=True)
+        if block:
+            wait_for_interrupt()
+    except BaseException:
         viewer.stop()
+        raise
     return viewer
 
 
 def wait_for_interrupt() -> None:
-    """Block the main thread until Ctrl-C (servers run in their own threads)."""
-    try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
+    """Block the main thread until Ctrl-C, SIGINT or SIGTERM raises KeyboardInterrupt (servers run in
+    their own threads). The caller stops its server and lets the interrupt go on to the CLI, which
+    leaves with 130 or 143 through the same exit as every interrupted command (`cli.entrypoint`). It
+    used to swallow the interrupt: the viewer then left through the interpreter's full teardown, and
+    once, in a loaded test run, took over 60 s to exit (cause not found)."""
+    while True:
+        time.sleep(3600)
