@@ -28,3 +28,13 @@ def viewer():
     v = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
     yield v
     v.stop()
+
+
+@pytest.fixture(scope="module")
+def server():
+    """A local viser server on a free port, one per module (sessions on it take turns)."""
+    import viser
+
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield srv
+    srv.stop()

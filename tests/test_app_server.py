@@ -93,13 +93,6 @@ def sampling_threads() -> list[threading.Thread]:
     return [t for t in threading.enumerate() if t.name.startswith("scorepa-sample-") and t.is_alive()]
 
 
-@pytest.fixture(scope="module")
-def server():
-    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield srv
-    srv.stop()
-
-
 @pytest.fixture
 def session(server):
     s = Session(server, tiny_resources())

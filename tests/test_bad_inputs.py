@@ -20,6 +20,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -38,6 +39,7 @@ from scorepa_viz.evaluate import check_outputs
 from scorepa_viz.model import ModelConfig, ScoreNet
 from scorepa_viz.official import official_config
 from scorepa_viz.train import TrainConfig, _run_identity
+from tmpfs_util import needs_root, tmpfs
 
 TINY = ["--score-net.feat-len", "16", "--score-net.pointnet-channels", "8", "16", "--score-net.encoder-points", "32",
         "--optim.batch-size", "4", "--optim.noise-levels", "2", "--optim.warmup-steps", "2",
@@ -85,28 +87,18 @@ class Disks:
 
     def __init__(self, root: Path):
         self.full, self.ro = root / "full", root / "ro"
-        self.mounted: list[Path] = []
+        self._mounts = ExitStack()
         for d, size in ((self.full, "64k"), (self.ro, "1m")):
-            d.mkdir()
-            subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(d)], check=True)
-            self.mounted.append(d)
+            self._mounts.enter_context(tmpfs(d, size))
             (d / "keep.h5").write_bytes(b"an earlier output")
         subprocess.run(["mount", "-o", "remount,ro", str(self.ro)], check=True)
 
     def close(self):
-        for d in self.mounted:
-            subprocess.run(["umount", str(d)], check=False)
-
-
-def needs_root():
-    if os.geteuid() != 0:
-        pytest.fail("the disk-full and read-only cases mount a small tmpfs, which needs root "
-                    "(`mount -t tmpfs -o size=64k tmpfs DIR`); run this file as root")
+        self._mounts.close()
 
 
 @pytest.fixture(scope="module")
 def disks(tmp_path_factory):
-    needs_root()
     d = Disks(tmp_path_factory.mktemp("disks"))
     yield d
     d.close()
@@ -115,12 +107,8 @@ def disks(tmp_path_factory):
 @pytest.fixture
 def small_disk(tmp_path):
     """A tmpfs of 6 MiB, for writes that fill the disk part way."""
-    needs_root()
-    d = tmp_path / "small"
-    d.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=6m", "tmpfs", str(d)], check=True)
-    yield d
-    subprocess.run(["umount", str(d)], check=False)
+    with tmpfs(tmp_path / "small", "6m") as d:
+        yield d
 
 
 # -- the inputs ----------------------------------------------------------------------------------------

@@ -37,13 +37,6 @@ def fpc_schedule(steps: int = 250, final: int = 50) -> tuple[np.ndarray, list[st
     return np.asarray(sigma), phase
 
 
-@pytest.fixture(scope="module")
-def server():
-    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield srv
-    srv.stop()
-
-
 @pytest.fixture
 def session(server):
     s = Session(server, tiny_resources())

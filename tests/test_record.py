@@ -34,6 +34,7 @@ from scorepa_viz.app.video import (HOLD_S, TITLE_S, Caption, VideoWriter, annota
 from scorepa_viz.atomic import OutputError
 from scorepa_viz.samplers import SamplerConfig
 from test_app_server import click, small_run, tiny_resources
+from tmpfs_util import tmpfs
 
 STEPS, FINAL, SIZE, FPS, DURATION = 12, 4, (320, 240), 10, 3.0
 TQDM = re.compile(r"\[\d+:\d+(<[\d:?]+)?, [^\]]*\]\s*$")  # a progress bar's "[00:01<00:02, 3.1frame/s]"
@@ -184,16 +185,9 @@ def temporaries(folder) -> list:
 @pytest.fixture
 def small_disk(tmp_path):
     """A 5 MiB tmpfs (room for the up-front check, not for the video), holding a good `keep.mp4`."""
-    if os.geteuid() != 0:
-        pytest.fail("the full-disk case mounts a small tmpfs, which needs root; run this file as root")
-    d = tmp_path / "small"
-    d.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=5m", "tmpfs", str(d)], check=True)
-    try:
+    with tmpfs(tmp_path / "small", "5m") as d:
         write_video(d / "keep.mp4", iter(moving_parts(4, (64, 48))), 4, fps=10)
         yield d
-    finally:
-        subprocess.run(["umount", str(d)], check=False)
 
 
 @pytest.mark.parametrize("fmt", ["mp4", "gif"])
@@ -224,20 +218,13 @@ def cli(*args, **kw):
 
 
 def test_record_onto_a_full_disk_is_refused_before_the_work(tmp_path):
-    if os.geteuid() != 0:
-        pytest.fail("the full-disk case mounts a small tmpfs, which needs root; run this file as root")
-    d = tmp_path / "full"
-    d.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(d)], check=True)
-    try:
+    with tmpfs(tmp_path / "full", "64k") as d:
         t0 = time.monotonic()
         r = cli("record", "--category", "chair", "--samples", "1", "--out", d / "x.mp4")
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-2000:]
         lines = [line for line in r.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and "free on its disk" in lines[0], r.stderr
         assert list(d.iterdir()) == [] and time.monotonic() - t0 < 30
-    finally:
-        subprocess.run(["umount", str(d)], check=False)
 
 
 def test_ctrl_c_mid_record_exits_130_in_one_line_and_keeps_the_old_video(tmp_path):
