@@ -78,3 +78,22 @@ def test_each_tab_gets_its_own_session(browser, viewer):
         for page in pages:
             page.close()
 
+
+
+
+def test_wait_for_session_returns_once_the_link_is_applied_so_knobs_set_then_stay(browser, viewer):
+    """The tab's Links thread reads the page's address and writes the state it opens with into the
+    knobs; a session handed out before that could have a knob the caller sets overwritten."""
+    page = browser.new_page()
+    try:
+        page.goto(f"{viewer.url}/?samples=2&sampler.steps=7")
+        session = viewer.wait_for_session(timeout=TIMEOUT_MS / 1000)
+        p = session.panels
+        assert (p.gui_k.value, p.gui_steps.value) == (2, 7)  # the link is in: nothing left to overwrite
+        p.gui_k.value, p.gui_steps.value = 3, 9
+        time.sleep(1.0)
+        assert (p.gui_k.value, p.gui_steps.value) == (3, 9)
+        box = number_box(page, "N: time steps")
+        wait_until(lambda: box.input_value() == "9")
+    finally:
+        page.close()

@@ -133,7 +133,13 @@ def test_paced_playback_reaches_the_end_and_reveals_the_metrics_in_the_browser(b
         page.get_by_role("button", name="Sample").click()
         # Watch the server, not the browser, for the playback: it lasts 3.5 s, and a loaded machine can
         # draw the "done" status later than that. The browser is checked once the playback has ended.
-        wait_until(lambda: session.playing, timeout=TIMEOUT_MS / 1000)
+        try:
+            wait_until(lambda: session.playing, timeout=TIMEOUT_MS / 1000)
+        except AssertionError:  # say what the session did instead (this test has failed only under load)
+            runs = [(r.name, r.config.steps, r.config.final_corrector_steps, r.n_frames) for r in session.recordings]
+            raise AssertionError(f"no playback: state {session.state}, {p.gui_status.content!r}, runs {runs}, "
+                                 f"autoplay {p.gui_autoplay.value}, closed {session.closed}, tabs {len(viewer.sessions)}, "
+                                 f"notices {list(session.notices)[-3:]}") from None
         assert session.state == "done" and not session.revealed  # the playback starts over: no verdict yet
         start = time.perf_counter()
         wait_until(lambda: not session.playing, timeout=15)

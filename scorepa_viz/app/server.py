@@ -69,14 +69,21 @@ class Viewer:
             return next(self.recorders[cid] for cid, s in self.sessions.items() if s is session)
 
     def wait_for_session(self, timeout: float = 30.0) -> Session:
-        """The first client's session, once a browser has connected (for scripts and tests)."""
+        """The session of the tab that connected last, once it has opened (for scripts and tests).
+
+        "Opened" is `Links.ready`: the tab's address has been read (or could not be) and the state it
+        opens with applied. Until then the Links thread may still write every sampler knob back, so a
+        knob set by the caller before it could be lost (the first version returned on connect).
+        """
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             with self._lock:
-                if self.sessions:
-                    return next(iter(self.sessions.values()))
+                opened = [s for cid, s in self.sessions.items()
+                          if cid in self.links and self.links[cid].ready.is_set() and not s.closed]
+            if opened:
+                return opened[-1]
             time.sleep(0.05)
-        raise TimeoutError(f"no browser connected to {self.url} within {timeout} s")
+        raise TimeoutError(f"no browser tab opened {self.url} within {timeout} s")
 
     def stop(self) -> None:
         with self._lock:
