@@ -41,6 +41,8 @@ def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: 
     print(f"open {url}  (Ctrl-C to stop)")
     try:
         wait_for_interrupt()
+    except KeyboardInterrupt:  # Ctrl-C is how this example stops: no traceback
+        print("stopped")
     finally:
         httpd.shutdown()
 
