@@ -541,6 +541,31 @@ def test_the_viewer_stops_on_a_signal_at_any_moment_with_one_line_and_130_or_143
     assert took < 30
 
 
+def test_a_tab_closed_mid_playback_leaves_the_terminal_quiet(browser):
+    """The session's player may update the closed tab's GUI once more; viser would warn for that."""
+    p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", "--category", "chair", "--port", "0",
+                          "--sampler.steps", "30", "--sampler.final-corrector-steps", "5"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = None
+        while url is None:
+            line = p.stdout.readline()
+            assert line, "the viewer ended before printing its address"
+            if "open http" in line:
+                url = re.search(r"open (http://\S+)", line).group(1)
+        page = browser.new_page()
+        page.goto(url)
+        page.get_by_role("button", name="Sample").click(timeout=60_000)
+        page.get_by_text("done —", exact=False).wait_for(timeout=60_000)
+        time.sleep(1.0)  # into the playback (10 s by default, looping)
+        page.close()
+        time.sleep(1.5)
+    finally:
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    assert err.strip().splitlines() == ["scorepa-viz: interrupted (SIGINT)"], err[-2000:]
+
+
 def test_a_remote_host_with_allow_remote_warns_who_can_reach_it_and_prints_the_real_address():
     from scorepa_viz.app.address import url_host
 

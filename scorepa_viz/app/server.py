@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import warnings
 from typing import Sequence
 
 import viser
@@ -97,6 +98,9 @@ class Viewer:
 
 def start_viewer(res: Resources, host: str = "127.0.0.1", port: int = 8080, start: LinkState | None = None) -> Viewer:
     """Serve `res` on host:port, or the next free port (said in the terminal); each tab opens with `start`."""
+    # A tab closed mid-playback: its session's player may update the GUI once more before the disconnect
+    # closes the session, and viser warns in the terminal for each such update. It is not a fault.
+    warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
     server = viser.ViserServer(host=host, port=port, label="Score-PA viewer", verbose=False)
     viewer = Viewer(server, res, start)
     if port != 0 and server.get_port() != port:
