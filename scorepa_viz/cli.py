@@ -18,6 +18,7 @@ Every command is here; what they do lives in the library modules. Errors in what
 from __future__ import annotations
 
 import atexit
+import faulthandler
 import multiprocessing as mp
 import os
 import signal
@@ -458,7 +459,10 @@ def entrypoint() -> None:
     if status in (128 + signal.SIGINT, 128 + signal.SIGTERM):
         # Interrupted mid-work: the clean-up has run, but worker threads (torch's, the KD-tree
         # pool's) may still be inside a task, and the interpreter's teardown around them can crash
-        # (we saw SIGSEGV after the message). Run the exit handlers, then leave at once.
+        # (we saw SIGSEGV after the message, rarely; once from an eval stopped while sampling, in a full
+        # test run). Run the exit handlers, then leave at once; faulthandler names the threads' frames
+        # should that crash come again.
+        faulthandler.enable()
         atexit._run_exitfuncs()
         sys.stdout.flush()
         sys.stderr.flush()
