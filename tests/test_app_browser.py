@@ -79,8 +79,6 @@ def test_each_tab_gets_its_own_session(browser, viewer):
             page.close()
 
 
-
-
 def test_wait_for_session_returns_once_the_link_is_applied_so_knobs_set_then_stay(browser, viewer):
     """The tab's Links thread reads the page's address and writes the state it opens with into the
     knobs; a session handed out before that could have a knob the caller sets overwritten."""

@@ -510,9 +510,10 @@ def test_eval_outputs_are_checked_up_front(tmp_path, disks):
         check_outputs(tmp_path / "same", tmp_path / "same")
 
 
-def _viewer_until_its_address(args: list[str], signum: int = signal.SIGINT, delay: float = 0.0):
-    """Start `scorepa-viz` with `args`, read stdout up to the "open http" line, wait `delay` s, send
-    `signum`; (stdout lines, stderr, exit status, seconds from the signal to the exit)."""
+def _viewer_until_its_address(args: list[str], signum: int = signal.SIGINT, delay: float = 0.0,
+                              meanwhile: Callable[[str], None] | None = None):
+    """Start `scorepa-viz` with `args`, read stdout up to the "open http" line, run `meanwhile(url)`,
+    wait `delay` s, send `signum`; (stdout lines, stderr, exit status, seconds from the signal to the exit)."""
     p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", *args], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     lines = []
@@ -523,6 +524,8 @@ def _viewer_until_its_address(args: list[str], signum: int = signal.SIGINT, dela
             if not line:
                 break
             lines.append(line.strip())
+        if meanwhile is not None:
+            meanwhile(re.search(r"open (http://\S+)", "\n".join(lines)).group(1))
         time.sleep(delay)
     finally:
         p.send_signal(signum)
@@ -543,26 +546,17 @@ def test_the_viewer_stops_on_a_signal_at_any_moment_with_one_line_and_130_or_143
 
 def test_a_tab_closed_mid_playback_leaves_the_terminal_quiet(browser):
     """The session's player may update the closed tab's GUI once more; viser would warn for that."""
-    p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", "--category", "chair", "--port", "0",
-                          "--sampler.steps", "30", "--sampler.final-corrector-steps", "5"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        url = None
-        while url is None:
-            line = p.stdout.readline()
-            assert line, "the viewer ended before printing its address"
-            if "open http" in line:
-                url = re.search(r"open (http://\S+)", line).group(1)
+    def close_a_tab_mid_playback(url: str) -> None:
         page = browser.new_page()
         page.goto(url)
         page.get_by_role("button", name="Sample").click(timeout=60_000)
         page.get_by_text("done —", exact=False).wait_for(timeout=60_000)
         time.sleep(1.0)  # into the playback (10 s by default, looping)
         page.close()
-        time.sleep(1.5)
-    finally:
-        p.send_signal(signal.SIGINT)
-        _, err = p.communicate(timeout=60)
+
+    _, err, _, _ = _viewer_until_its_address(["--category", "chair", "--port", "0", "--sampler.steps", "30",
+                                              "--sampler.final-corrector-steps", "5"], delay=1.5,
+                                             meanwhile=close_a_tab_mid_playback)
     assert err.strip().splitlines() == ["scorepa-viz: interrupted (SIGINT)"], err[-2000:]
 
 
