@@ -125,6 +125,66 @@ def test_a_run_that_ends_before_its_sample_call_returns_still_plays_back(session
     assert session.playing  # the default playback lasts 10 s
 
 
+def hold_the_playback_start(session, monkeypatch) -> tuple:
+    """Make the finished run's playback wait, at its start, until the test says go (at most 5 s).
+    Returns (in_window, go): the first is set once the run has ended and its player is about to start."""
+    import threading
+
+    in_window, go = threading.Event(), threading.Event()
+    player = session._player
+    start = player.start
+
+    def delayed_start(*args, **kw):
+        in_window.set()
+        go.wait(timeout=5.0)
+        start(*args, **kw)
+
+    monkeypatch.setattr(player, "start", delayed_start)
+    return in_window, go
+
+
+def test_a_run_whose_player_starts_late_still_plays_to_the_end(session, monkeypatch):
+    """The race of issue 23 driven on purpose: a run that finishes at once, its player held back."""
+    in_window, go = hold_the_playback_start(session, monkeypatch)
+    p = session.panels
+    p.gui_speed.value, p.gui_loop.value = 1.0, False
+    small_run(session, steps=5, final=2)
+    click(p.gui_sample)
+    assert in_window.wait(10) and session.state == "done" and not session.sampling
+    time.sleep(0.3)  # the run is long over; the playback has not begun
+    go.set()
+    deadline = time.monotonic() + 5
+    while not session.playing and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert session.playing
+    deadline = time.monotonic() + 10
+    while session.playing and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert session.frame == session.frames - 1 and session.revealed
+
+
+def test_a_knob_changed_between_the_runs_end_and_its_playback_neither_restarts_nor_skips_it(session, monkeypatch):
+    """A knob set once the run is over must not sample again (the run has ended), nor cost the playback.
+    The first version waited for the control lock in the finished run's thread, so the knob's restart
+    queued behind it and then replaced the run."""
+    in_window, go = hold_the_playback_start(session, monkeypatch)
+    p = session.panels
+    p.gui_loop.value = False
+    small_run(session, steps=5, final=2)
+    click(p.gui_sample)
+    assert in_window.wait(10)
+    recordings = session.recordings
+    threading_timer = __import__("threading").Timer(0.5, go.set)
+    threading_timer.start()  # a knob callback that blocked would otherwise wait for the 5 s timeout
+    p.gui_corrector_steps.value = 2  # runs its callback in this thread, as a script's change does
+    go.set()
+    deadline = time.monotonic() + 5
+    while not session.playing and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert session.playing and session.recordings is recordings and session.state == "done"
+    assert session.recordings[0].config.corrector_steps == 1  # the run that plays is the one that finished
+
+
 def test_final_metrics_show_only_at_the_end_of_the_run(session):
     p = session.panels
     p.gui_autoplay.value = False

@@ -15,9 +15,17 @@ streams at most `max_fps` frames a second (intermediate frames are dropped to th
 recording); each frame is sent inside one `atomic()` block so the browser never shows half a step.
 Queuing a viser message never blocks, so the Python side never waits for the browser.
 
-Locks: `_control` serialises starting / stopping threads and is never taken by a worker, so joining
-under it cannot deadlock; `_draw` (re-entrant) serialises drawing between the worker, the player and
-scrubbing callbacks.
+Locks: `_control` serialises the actions that start or stop threads and is never taken by a worker, so
+joining under it cannot deadlock; `_draw` (re-entrant) serialises drawing between the worker, the player
+and scrubbing callbacks; `_starting` (never held while joining, never taken under `_draw`) makes "may a
+thread start now?" and its start one step, for starts that do not hold `_control`.
+
+Autoplay. A finished run starts its own playback from the sampling thread, with no wait on `_control`
+(an earlier version waited for it in slices and gave up when its cancel flag was set: a run that
+finished before the action that started it had returned could lose its playback). That is safe because
+`_stop_threads` joins the sampling thread before it stops the player: whatever the run started is
+stopped with it. The run is over ("done") before the playback starts, so a knob changed then does not
+restart it (`sampling` is false).
 """
 
 from __future__ import annotations
@@ -59,6 +67,7 @@ class Session:
         self.sde = res.model.sde
         self._control = threading.Lock()
         self._draw = threading.RLock()
+        self._starting = threading.Lock()
         self._quiet = threading.local()
         self._worker = Background("sample", self, join_s=10.0, must_stop=True)
         self._player = Background("play", self, join_s=5.0)
@@ -104,7 +113,8 @@ class Session:
 
     @property
     def sampling(self) -> bool:
-        return self._worker.alive
+        """Whether a run is sampling or scoring (its thread may live on a moment to start the playback)."""
+        return self.state in ("sampling", "metrics") and self._worker.alive
 
     @property
     def playing(self) -> bool:
@@ -255,7 +265,7 @@ class Session:
 
     def toggle_play(self) -> None:
         """Play / pause the timeline replay."""
-        with self._control:
+        with self._control, self._starting:
             if self.playing:
                 self._player.stop()
                 return
@@ -264,7 +274,7 @@ class Session:
             self._start_player(0 if self.frame >= self.frames - 1 else self.frame)
 
     def _start_player(self, frame: int) -> None:
-        """Play the timeline back from `frame` (callers hold _control)."""
+        """Play the timeline back from `frame` (callers hold _starting)."""
         self._player.stop()
         self.show_frame(frame)
         self.panels.gui_play.label = "Pause"
@@ -278,7 +288,7 @@ class Session:
         Stops replay first. Refused (False) without a recorded run, while sampling, or while another
         task runs. Sampling, loading a shape or closing the session sets `cancel` and joins the thread.
         """
-        with self._control:
+        with self._control, self._starting:
             if self.closed or not self.recordings or self.sampling or self.busy:
                 return False
             self._player.stop()
@@ -416,20 +426,12 @@ class Session:
             self._prepare_timeline(running=False)
             if self.state == "done" and self.panels.gui_record_status.content.startswith("Sample first"):
                 self.panels.gui_record_status.content = "Ready: record this run."
-        # Play the finished run back at a watchable pace. _control may be held by whoever is joining this
-        # thread (a stop or a new run: they set `cancel` first, and then the playback is not wanted), or
-        # by the `sample` call that started this run and has not returned yet (a tiny run can finish
-        # first): wait for it in slices, giving up as soon as `cancel` is set.
+        # Play the finished run back at a watchable pace, from this thread: see "Autoplay" above.
         if self.state != "done" or not self.panels.gui_autoplay.value:
             return
-        while not self._control.acquire(timeout=0.05):
-            if cancel.is_set() or self.closed:
-                return
-        try:
-            if not cancel.is_set() and not self.closed and self.frames > 1:
+        with self._starting:
+            if not cancel.is_set() and not self.closed and not self.busy and self.frames > 1:
                 self._start_player(0)
-        finally:
-            self._control.release()
 
     def _show_scores(self, frames: np.ndarray) -> None:
         """Per-sample labels, the best-sample outline, the metrics table and the two charts."""
@@ -478,9 +480,10 @@ class Session:
 
     # -- thread control (callers hold _control) ---------------------------------------------------
     def _stop_threads(self) -> None:
+        # The sampling thread first: once it has been joined, it can start no playback (see "Autoplay").
         self._task.stop()
-        self._player.stop()
         self._worker.stop()
+        self._player.stop()
 
     # -- for the controls (controls.py) ------------------------------------------------------------
     def _set_quietly(self, handle: viser.GuiInputHandle, value) -> None:
