@@ -90,7 +90,7 @@ def main() -> None:
     from scorepa_viz.samplers import SamplerConfig
 
     if args.without_bounds:
-        for hook in ("_limit_malloc_arenas", "_return_freed_memory", "_drop_spent_removals"):
+        for hook in ("limit_malloc_arenas", "return_freed_memory", "drop_spent_removals"):
             setattr(session_module, hook, lambda *a: None)
     res = load_resources(args.category, max_fps=30.0)
     config = SamplerConfig.for_category(args.category, steps=args.steps, final_corrector_steps=max(args.steps // 5, 1))

@@ -71,12 +71,33 @@ def check_output_path(path: str | os.PathLike, min_free: int = MIN_FREE_BYTES) -
         what = "its folder" if anchor == parent else f"{anchor}, where its folder would be made,"
         raise OutputError(f"{path}: {what} is not writable")
     try:
-        free = shutil.disk_usage(anchor).free
+        usage = shutil.disk_usage(anchor)
     except OSError as e:
         raise OutputError(f"{path}: can't check the free space of {anchor} ({e.strerror})") from None
+    free = usage.free
+    if usage.total == 0:  # /proc, /sys: file systems that hold no files of ours ("0 bytes free" said nothing)
+        raise OutputError(f"{path}: {anchor} is on a virtual file system, where no file can be written")
+    probe_error = _write_probe(anchor)
+    if probe_error:
+        raise OutputError(f"{path}: {anchor} is not writable ({probe_error})")
     if free < min_free:
         raise OutputError(f"{path}: only {_size(free)} free on its disk, at least {_size(min_free)} needed")
     return path
+
+
+def _write_probe(folder: Path) -> str:
+    """Try to make and remove an empty file in `folder`: "" when that works, else why not (root passes
+    os.access on folders it still can't write, e.g. on a read-only mount or a full inode table)."""
+    try:
+        fd, name = tempfile.mkstemp(dir=folder, prefix=".scorepa-probe-")
+    except OSError as e:
+        return e.strerror or type(e).__name__
+    os.close(fd)
+    try:
+        os.unlink(name)
+    except OSError:
+        pass
+    return ""
 
 
 def _size(n: int) -> str:

@@ -84,6 +84,10 @@ def read_meta(path: str | os.PathLike) -> dict:
     js = sidecar(path)
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint")
+    if path.is_dir():
+        inside = sorted(p.name for p in path.glob("*.safetensors"))
+        hint = f" (it holds {', '.join(inside[:3])}{' ...' if len(inside) > 3 else ''})" if inside else ""
+        raise CheckpointError(f"{path}: is a folder; give the checkpoint's .safetensors file{hint}")
     if not js.exists():
         raise CheckpointError(f"{path}: its config {js.name} is missing (a checkpoint is the .safetensors plus its .json)")
     if js.stat().st_size > MAX_JSON_BYTES:

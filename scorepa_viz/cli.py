@@ -19,13 +19,11 @@ from __future__ import annotations
 
 import atexit
 import faulthandler
-import multiprocessing as mp
 import os
 import signal
 import sys
 import typing
 from dataclasses import asdict, dataclass, field, fields, make_dataclass
-from functools import partial
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
 
@@ -40,9 +38,9 @@ from .app.stills import DEFAULT_SIGMAS
 from .app.replay import serve_replay
 from .app.server import run_viewer, wait_for_interrupt
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .constants import MAX_SAMPLES, Category
+from .constants import CATEGORIES, MAX_SAMPLES, Category
 from .data.dgl import DGLError, iter_dgl_split, read_shape_ids
-from .data.generate import generate_record
+from .data.generate import generate_parallel, usable_workers
 from .data.synthetic import families
 from .data.h5format import DatasetError, ShapeFile, write_shapes
 from .data.mesh_import import import_mesh_files, unit_scale
@@ -149,12 +147,22 @@ def data_generate(category: Category, out: Path, split: str = "train", num: int 
         split: split name stored in the file (train, val, test).
         num: number of shapes.
         seed: split seed; shape i depends only on (seed, i).
-        workers: processes generating in parallel.
+        workers: processes generating in parallel (at most one per core and one per shape).
         exclude_families: leave these families out (e.g. shell folding), for a held-out-family check.
         only_families: generate only these families (the held-out test set of such a check).
     """
     if num < 1:
         raise UserError(f"--num must be >= 1, got {num}")
+    if seed < 0:
+        raise UserError(f"--seed must be >= 0, got {seed}")
+    try:
+        usable = usable_workers(workers, num)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if usable < workers:
+        print(f"scorepa-viz: using {usable} worker{'s' if usable > 1 else ''} "
+              f"(--workers {workers}; this machine has {os.cpu_count()} cores, and {num} shapes were asked for)",
+              file=sys.stderr, flush=True)
     if exclude_families and only_families:
         raise UserError("pass --exclude-families or --only-families, not both")
     try:
@@ -168,16 +176,7 @@ def data_generate(category: Category, out: Path, split: str = "train", num: int 
         raise UserError(str(e)) from None
     check_output_path(out)  # before the work: a full or read-only disk must not cost the whole run
 
-    def records():
-        if workers <= 1:
-            for i in range(num):
-                yield generate_record(category, seed, i, exclude_families=exclude)
-            return
-        with mp.get_context("fork").Pool(workers) as pool:
-            yield from pool.imap(partial(generate_record, category, seed, exclude_families=exclude), range(num),
-                                 chunksize=8)
-
-    bar = tqdm(records(), total=num, desc=f"generate {category}/{split}")
+    bar = tqdm(generate_parallel(category, num, seed, workers, exclude), total=num, desc=f"generate {category}/{split}")
     n = write_shapes(out, bar, category=category, split=split,
                      attrs={"generator": "scorepa_viz.data.synthetic", "seed": seed, "num": num,
                             "excluded_families": ",".join(exclude)})
@@ -210,6 +209,9 @@ def data_preview(file: Path, out: Path, num: int = 16, cols: int = 4) -> None:
         num: how many shapes.
         cols: grid columns.
     """
+    if num < 1 or cols < 1:
+        raise UserError(f"--num and --cols must be >= 1, got {num} and {cols}")
+    check_output_path(out)
     f = ShapeFile(file)
     print(f"wrote {render_grid([f[i] for i in range(min(num, len(f)))], out, cols=cols)}")
 
@@ -355,6 +357,8 @@ def replay_cmd(path: tyro.conf.Positional[Path], port: int = 0, host: str = "127
         print(warning, flush=True)
     try:
         httpd, url = serve_replay(path, host, port)
+    except FileNotFoundError:  # no recording there: say so, not "can't serve"
+        raise
     except OSError as e:  # the port is taken, say
         raise ValueError(f"can't serve on {host}:{port} ({e.strerror or e})") from None
     try:
@@ -434,8 +438,23 @@ Command = Union[
 ]
 
 
+def _check_category(argv: list[str]) -> None:
+    """A --category outside chair, table, lamp as one line (tyro's own refusal is a six-line box).
+
+    `data convert-dgl` takes the DGL spelling (Chair, Table, Lamp) and checks it itself.
+    """
+    if "convert-dgl" in argv:
+        return
+    for i, arg in enumerate(argv):
+        value = argv[i + 1] if arg == "--category" and i + 1 < len(argv) else (
+            arg.split("=", 1)[1] if arg.startswith("--category=") else None)
+        if value is not None and value not in CATEGORIES:
+            raise UserError(f"--category must be one of {', '.join(CATEGORIES)}, got {value!r}")
+
+
 def main(argv: list[str]) -> int:
     try:
+        _check_category(argv)
         chosen = tyro.cli(Command, args=argv, prog="scorepa-viz", default=View(),
                           config=(tyro.conf.CascadeSubcommandArgs,))
         if isinstance(chosen, View):

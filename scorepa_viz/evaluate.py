@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from .constants import MAX_SAMPLES
 from .assemble import assemble
 from .atomic import OutputError, atomic_path, check_output_path, write_text
 from .checkpoint import load_checkpoint
@@ -163,8 +164,10 @@ def run_evaluation(category: str = "chair", checkpoint: Optional[Path] = None,
     (default: SamplerConfig.for_category(category)); precision: the score network's edge matmuls
     (`ScoreNet.set_edge_precision`).
     """
-    if samples < 1:
-        raise ValueError(f"--samples must be >= 1, got {samples}")
+    if not 1 <= samples <= MAX_SAMPLES:
+        raise ValueError(f"--samples must be in [1, {MAX_SAMPLES}] (the paper's K is 10), got {samples}")
+    if seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {seed}")
     if shapes is not None and shapes < 1:
         raise ValueError(f"--shapes must be >= 1, got {shapes}")
     if threads is not None and threads < 1:
@@ -176,6 +179,9 @@ def run_evaluation(category: str = "chair", checkpoint: Optional[Path] = None,
     protocols = PROTOCOLS if protocol == "both" else (protocol,)
     data = data or test_split(category)
     file = ShapeFile(data, category=category, load_meshes=False)
+    if shapes is not None and shapes > len(file):
+        raise ValueError(f"--shapes {shapes}: {data} holds {len(file)} shapes; pass at most {len(file)}, "
+                         f"or leave --shapes out for all of them")
     ckpt = checkpoint or default_checkpoint(category)
     loaded = load_checkpoint(ckpt, category=category, kind="score")
     loaded.model.set_edge_precision(precision)

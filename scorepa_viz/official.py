@@ -75,23 +75,45 @@ def official_config(feat_len: int = 256) -> ModelConfig:
 
 
 def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
-    """torch.load(weights_only=True) -> the state dict, or OfficialImportError in one line."""
-    name = path.name
+    """torch.load(weights_only=True) -> the state dict, or OfficialImportError in one line (with the full path)."""
+    if path.is_dir():
+        raise OfficialImportError(f"{path}: is a folder; give the official model's .pth file")
+    not_torch = _not_a_torch_file(path)
+    if not_torch:
+        raise OfficialImportError(f"{path}: not a PyTorch model file (one that torch.save writes); {not_torch}")
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
         glob = re.search(r"GLOBAL (\S+)", str(e))
         why = f"it needs {glob.group(1)}, which a weights-only load never runs" if glob else "not a torch.save file"
-        raise OfficialImportError(f"{name}: not a plain state dict of tensors ({why})") from None
-    except Exception as e:  # a truncated or foreign file fails anywhere inside the unpickler (IndexError, EOFError...)
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise OfficialImportError(f"{name}: can't read it as a torch.save file ({first})") from None
+        raise OfficialImportError(f"{path}: not a plain state dict of tensors ({why})") from None
+    except Exception:  # a truncated file fails anywhere inside the unpickler (IndexError, EOFError...)
+        raise OfficialImportError(f"{path}: a PyTorch file that can't be read to its end (truncated or damaged?)") from None
     if not isinstance(obj, Mapping):
-        raise OfficialImportError(f"{name}: holds a {type(obj).__name__}, not a state dict (a dict of tensors)")
+        raise OfficialImportError(f"{path}: holds a {type(obj).__name__}, not a state dict (a dict of tensors)")
     for k, v in obj.items():
         if not isinstance(k, str) or not isinstance(v, torch.Tensor):
-            raise OfficialImportError(f"{name}: entry {k!r} is a {type(v).__name__}, not a tensor; not a state dict")
+            raise OfficialImportError(f"{path}: entry {k!r} is a {type(v).__name__}, not a tensor; not a state dict")
     return dict(obj)
+
+
+def _not_a_torch_file(path: Path) -> str:
+    """Why `path` can't be a torch.save file, from its first bytes ("" when it may be one).
+
+    torch.save writes a zip archive (since torch 1.6) or, in the legacy format, a pickle, whose
+    first byte is the PROTO opcode 0x80.
+    """
+    with open(path, "rb") as f:
+        head = f.read(512)
+    if not head:
+        return "it is empty"
+    if head.startswith(b"PK\x03\x04") or head[:1] == b"\x80":
+        return ""
+    try:
+        head.decode("utf-8")
+        return "it is a text file"
+    except UnicodeDecodeError:
+        return "its first bytes are neither a zip archive nor a pickle"
 
 
 def _feat_len(sd: dict[str, torch.Tensor], name: str) -> int:
@@ -112,7 +134,9 @@ def import_official(path: str | os.PathLike, category: str, sde: VESDE = VESDE()
     Every key must be there with the official shape, and nothing else: OfficialImportError otherwise.
     """
     path = Path(path)
-    name = path.name
+    name = str(path)
+    if path.is_dir():
+        raise OfficialImportError(f"{path}: is a folder; give the official model's .pth file")
     if not path.is_file():
         raise OfficialImportError(f"{path}: no such file")
     sd = _load_tensors(path)
@@ -147,7 +171,7 @@ def import_official(path: str | os.PathLike, category: str, sde: VESDE = VESDE()
     model.eval()
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     meta = {"category": category.lower(),
-            "provenance": {"source": "official Score-PA", "file": name, "sha256": digest}}
+            "provenance": {"source": "official Score-PA", "file": path.name, "sha256": digest}}
     return model, meta
 
 

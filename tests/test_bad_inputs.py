@@ -142,6 +142,13 @@ def _zero_points(f):
     g.create_dataset("part_pcs", data=np.zeros((n, 0, 3), np.float32))
 
 
+def _flat_mesh(f):
+    g = f[sorted(f.keys())[0]]
+    v = np.asarray(g["mesh_vertices"])
+    del g["mesh_vertices"]
+    g.create_dataset("mesh_vertices", data=v[:, :2])
+
+
 def _dgl_dir(root: Path, records, copies: int = 1) -> Path:
     """DGL's layout with `copies` shapes per record (links to one pair of files)."""
     (root / "shape_data").mkdir(parents=True)
@@ -206,6 +213,43 @@ def build_cases(w: World) -> dict[str, Case]:
         "eval --threads -1": Case(["eval", "--category", "chair", "--threads", "-1"], "--threads"),
         "record --chromium not a chromium": Case(["record", "--category", "chair", "--out", r / "c1.mp4",
                                                   "--chromium", "/bin/true"], "not a chromium", absent=[r / "c1.mp4"]),
+        # issue 23's probes, and their siblings on other commands
+        "eval --samples 100000": Case(["eval", "--category", "chair", "--shapes", "1", "--samples", "100000",
+                                       "--sampler.steps", "5"], "--samples must be in [1, 10]"),
+        "eval --seed -1": Case(["eval", "--category", "chair", "--seed", "-1"], "--seed must be >= 0"),
+        "eval --shapes beyond the file": Case(["eval", "--category", "chair", "--data", good, "--shapes", "100000"],
+                                              "holds 3 shapes; pass at most 3"),
+        "eval --checkpoint a folder": Case(["eval", "--category", "chair", "--checkpoint", ckpt.parent, "--data", good],
+                                           "is a folder; give the checkpoint's .safetensors file"),
+        "export-official a folder": Case(["export-official", ckpt.parent, "--out", r / "o2.pth"], "is a folder",
+                                         absent=[r / "o2.pth"]),
+        "data generate --workers 0": Case(["data", "generate", "--category", "chair", "--num", "2", "--workers", "0",
+                                           "--out", r / "w0.h5"], "--workers must be >= 1", absent=[r / "w0.h5"]),
+        "data generate --seed -1": Case(["data", "generate", "--category", "chair", "--num", "2", "--seed", "-1",
+                                         "--out", r / "s1.h5"], "--seed must be >= 0", absent=[r / "s1.h5"]),
+        "data generate onto /proc": Case(["data", "generate", "--category", "chair", "--num", "2",
+                                          "--out", "/proc/g.h5"], "virtual file system"),
+        "data preview --num 0": Case(["data", "preview", "--file", good, "--num", "0", "--out", r / "p0.png"],
+                                     "--num and --cols must be >= 1", absent=[r / "p0.png"]),
+        "data preview of a folder": Case(["data", "preview", "--file", r, "--out", r / "p4.png"],
+                                         "is a folder; give an HDF5 dataset file", absent=[r / "p4.png"]),
+        "data preview of a text file": Case(["data", "preview", "--file", r / "notes.txt", "--out", r / "p5.png"],
+                                            "not an HDF5 file", absent=[r / "p5.png"]),
+        "data preview of 2-D mesh vertices": Case(["data", "preview", "--file", r / "flatmesh.h5", "--out", r / "p6.png"],
+                                                  "vertices must be [V, 3]", absent=[r / "p6.png"]),
+        "import-mesh a folder": Case(["data", "import-mesh", r, "--category", "chair", "--out", r / "m.h5"],
+                                     "is a folder; give the mesh files", absent=[r / "m.h5"]),
+        "import-official a text file": Case(["import-official", r / "notes.pt", "--category", "chair",
+                                             "--out", r / "imp.safetensors"],
+                                            f"{r / 'notes.pt'}: not a PyTorch model file", absent=[r / "imp.safetensors"]),
+        "replay a missing path": Case(["replay", r / "no_such_replay"], "no such file or folder"),
+        "view --shape 9999": Case(["--category", "chair", "--shape", "9999"], "--shape must be in [0, 99]"),
+        "record --shape 9999": Case(["record", "--category", "chair", "--shape", "9999", "--out", r / "c3.mp4"],
+                                    "--shape must be in [0, 99]", absent=[r / "c3.mp4"]),
+        "still --shape 9999": Case(["still", "--category", "chair", "--shape", "9999", "--out", r / "s.png"],
+                                   "--shape must be in [0, 99]", absent=[r / "s.png"]),
+        "an unknown category": Case(["eval", "--category", "sofa"], "--category must be one of chair, table, lamp"),
+        "an unknown category, = form": Case(["--category=sofa"], "--category must be one of chair, table, lamp"),
         "record --chromium not executable": Case(["record", "--category", "chair", "--out", r / "c2.mp4",
                                                   "--chromium", r], "not an executable",
                                                  absent=[r / "c2.mp4"]),
@@ -286,6 +330,9 @@ def make_world(root: Path, disks: Disks | None) -> World:
     _bad_h5(w.good, root / "strings.h5", _string_poses)
     _bad_h5(w.good, root / "nongroup.h5", lambda f: f.create_dataset("zz_not_a_shape", data=np.zeros(3)))
     _bad_h5(w.good, root / "zero.h5", _zero_points)
+    _bad_h5(w.good, root / "flatmesh.h5", _flat_mesh)
+    (root / "notes.txt").write_text("a text file, not a dataset\n")
+    (root / "notes.pt").write_text("a text file named like a model\n")
     bad = root / "dgl_bad"
     _dgl_dir(bad, recs[:1])
     (bad / "shape_data" / "0_level3.npy").write_bytes(b"\x93NUMPY\x01\x00" + b"\x80\x04 not a pickle")
@@ -360,7 +407,13 @@ CLI_CASES = ["view --port 70000", "view --port -1", "view --host 8.8.8.8", "view
              "h5 string-dtype part_poses", "h5 a non-group key", "h5 clouds of 0 points",
              "convert-dgl corrupt pickle --trust-pickle", "checkpoint feat_len 60000",
              "train --resume from a B-Global state", "train --resume from a table run",
-             "record --chromium not a chromium", "record --chromium not executable"]
+             "record --chromium not a chromium", "record --chromium not executable",
+             "eval --samples 100000", "eval --seed -1", "eval --shapes beyond the file", "eval --checkpoint a folder",
+             "export-official a folder", "data generate --workers 0", "data generate --seed -1",
+             "data generate onto /proc", "data preview --num 0", "data preview of a folder",
+             "data preview of a text file", "data preview of 2-D mesh vertices", "import-mesh a folder",
+             "import-official a text file", "replay a missing path", "view --shape 9999", "record --shape 9999",
+             "still --shape 9999", "an unknown category", "an unknown category, = form"]
 DISK_CASES = ["train --out on a full disk", "train --out on a read-only disk", "data generate onto a full disk",
               "data generate onto a read-only disk", "eval --json onto a read-only disk", "export-official onto a full disk"]
 SIGNAL_CASES = ["data generate, SIGINT", "data generate --workers 2, SIGTERM", "convert-dgl, SIGTERM",
@@ -571,3 +624,79 @@ def test_a_remote_host_with_allow_remote_warns_who_can_reach_it_and_prints_the_r
     url = re.search(r"open (http://\S+)", "\n".join(lines)).group(1)
     assert url.startswith(f"http://{url_host('0.0.0.0')}:") and "localhost" not in url and "0.0.0.0" not in url
     assert "Traceback" not in err, err[-2000:]
+
+
+# -- issue 23: generator workers, long URLs ------------------------------------------------------------
+def _children(pid: int) -> list[int]:
+    """Every process whose parent is `pid` (from /proc)."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_more_workers_than_cores_or_shapes_are_capped_and_said(tmp_path):
+    out = tmp_path / "g.h5"
+    r = cli("data", "generate", "--category", "chair", "--num", "2", "--workers", "10000", "--out", out, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    lines = message_lines(r.stderr)
+    assert lines == [f"scorepa-viz: using 2 workers (--workers 10000; this machine has {os.cpu_count()} cores, "
+                     "and 2 shapes were asked for)"], r.stderr[-2000:]
+    assert len(ShapeFile(out)) == 2
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL])
+def test_no_generator_worker_outlives_its_command(tmp_path, signum):
+    """However the command ends: SIGTERM runs the clean-up, SIGKILL runs nothing in the parent."""
+    out = tmp_path / "g.h5"
+    p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", "data", "generate", "--category", "chair",
+                          "--num", "5000", "--workers", "2", "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 90
+        workers: list[int] = []
+        while time.time() < deadline and len(workers) < 2:
+            time.sleep(0.2)
+            workers = _children(p.pid)
+        assert len(workers) >= 2, "the pool did not start"
+        time.sleep(0.5)
+        p.send_signal(signum)
+        p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    assert not [w for w in workers if _alive(w)], "a generator worker outlived its command"
+    assert p.returncode == (143 if signum == signal.SIGTERM else -signal.SIGKILL)
+
+
+def test_a_url_segment_longer_than_a_file_name_is_a_414_and_255_characters_a_404(viewer):
+    import urllib.error
+    import urllib.request
+
+    def status(path: str) -> int:
+        try:
+            with urllib.request.urlopen(viewer.url.rstrip("/") + path, timeout=30) as resp:
+                return resp.status
+        except urllib.error.HTTPError as e:
+            return e.code
+
+    assert status("/" + "a" * 300) == 414
+    assert status("/" + "a" * 255) == 404
+    assert status("/deeper/" + "b" * 400 + "/x.js?y=1") == 414
+    assert status("/") == 200  # the viewer itself is still served

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import tyro
 import viser
 
@@ -92,3 +93,14 @@ def test_a_link_opened_in_the_browser_starts_that_run_and_copy_link_gives_it_bac
         assert state.sampler["steps"] == 6 and state.sampler["final_corrector_steps"] == 2
     finally:
         viewer.stop()
+
+
+@pytest.mark.parametrize("query, problem", [("shape=-1", "shape='-1': must be >= 0"),
+                                            ("samples=0", "samples='0': must be in [1, 10]"),
+                                            ("samples=99", "samples='99': must be in [1, 10]"),
+                                            ("seed=-2", "seed='-2': must be in [0, "),
+                                            ("autostart=maybe", "autostart='maybe': must be one of"),
+                                            ("compare=perhaps", "compare='perhaps': must be one of")])
+def test_out_of_range_or_unreadable_link_values_are_reported_not_applied(query, problem):
+    state, problems = from_query(query)
+    assert state == LinkState() and len(problems) == 1 and problems[0].startswith(problem), problems

@@ -25,10 +25,13 @@ from urllib.parse import parse_qsl, urlencode, urlsplit
 
 import viser
 
+from ..constants import MAX_SAMPLES
 from ..samplers import SAMPLER_KNOBS, SamplerConfig
+from .panels import SEED_MAX
 
 URL_KEY = "scorepa-url"  # our localStorage key (viser stores it as "viser-user:scorepa-url")
 TRUE = ("1", "true", "yes", "on")
+FALSE = ("0", "false", "no", "off", "")
 
 
 @dataclass(frozen=True)
@@ -98,8 +101,10 @@ def from_query(query: str) -> tuple[LinkState, list[str]]:
         key = key.replace("-", "_").replace("sampler_", "sampler.", 1) if key.startswith("sampler") else key
         try:
             if key in ("shape", "seed", "samples"):
-                values[key] = int(raw)
+                values[key] = _whole_number(key, raw)
             elif key in ("compare", "autostart"):
+                if raw.lower() not in TRUE + FALSE:
+                    raise ValueError(f"must be one of {', '.join(TRUE[:2])} or {', '.join(FALSE[:2])}")
                 values[key] = raw.lower() in TRUE
             elif key == "sampler" or key.startswith("sampler."):
                 name = "sampler" if key == "sampler" else key.split(".", 1)[1]
@@ -117,6 +122,15 @@ def from_query(query: str) -> tuple[LinkState, list[str]]:
         except ValueError as e:
             problems.append(f"{key}={raw!r}: {e}")
     return LinkState(**values, sampler=sampler), problems
+
+
+def _whole_number(key: str, raw: str) -> int:
+    """A link's shape, seed or samples, range-checked (the shape's upper end is the data's: apply_state checks it)."""
+    value = int(raw)
+    lo, hi = {"shape": (0, None), "seed": (0, SEED_MAX), "samples": (1, MAX_SAMPLES)}[key]
+    if value < lo or (hi is not None and value > hi):
+        raise ValueError(f"must be >= {lo}" if hi is None else f"must be in [{lo}, {hi}]")
+    return value
 
 
 def current_state(session) -> LinkState:

@@ -20,6 +20,7 @@ from .recorder import Recorder
 from .resources import Resources, load_resources
 from .session import Session
 from .stills import Stills
+from .workarounds import guard_http_paths
 
 
 class Viewer:
@@ -101,6 +102,7 @@ def start_viewer(res: Resources, host: str = "127.0.0.1", port: int = 8080, star
     # A tab closed mid-playback: its session's player may update the GUI once more before the disconnect
     # closes the session, and viser warns in the terminal for each such update. It is not a fault.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
+    guard_http_paths()  # a 300-character URL segment is a 414, not viser's HTTP 500
     server = viser.ViserServer(host=host, port=port, label="Score-PA viewer", verbose=False)
     viewer = Viewer(server, res, start)
     if port != 0 and server.get_port() != port:
@@ -146,6 +148,8 @@ def run_viewer(
         print(warning, flush=True)
     res = load_resources(category, checkpoint, data, bglobal_checkpoint, shapes, samples=samples, max_fps=max_fps,
                          sampler=sampler)
+    if start is not None and start.shape is not None and not 0 <= start.shape < len(res.shapes):
+        raise ValueError(f"--shape must be in [0, {len(res.shapes) - 1}], got {start.shape}")
     if precision != "fp32":
         res.model.set_edge_precision(precision)
     viewer = start_viewer(res, host, port, start)

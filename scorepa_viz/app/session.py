@@ -31,9 +31,6 @@ restart it (`sampling` is false).
 from __future__ import annotations
 
 import collections
-import ctypes
-import ctypes.util
-import os
 import random
 import threading
 import time
@@ -55,6 +52,9 @@ from .runs import Job, Run, RunResult, score_run
 from .stage import Stage
 from .teaching import Teaching
 from .threads import Background
+from .workarounds import drop_spent_removals, limit_malloc_arenas, return_freed_memory
+
+NOTICES_KEPT = 100  # notifications kept for tests and scripts (`notices`); older ones are dropped
 
 
 class Session:
@@ -84,7 +84,7 @@ class Session:
         self.revealed = False  # whether the final metrics are on show (only at a scored run's last frame)
         self.stats: dict[str, float] = {}
         self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=NOTICES_KEPT)
-        _limit_malloc_arenas()
+        limit_malloc_arenas()
 
         try:
             has_meshes = res.record(0).meshes is not None
@@ -418,8 +418,8 @@ class Session:
 
     def _after_run(self, cancel: threading.Event) -> None:
         if isinstance(self.target, viser.ViserServer):
-            _drop_spent_removals(self.target)
-        _return_freed_memory()
+            drop_spent_removals(self.target)
+        return_freed_memory()
         with self._draw:
             if self.closed:
                 return
@@ -507,61 +507,3 @@ class Session:
             lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
             self.notify(f"{knob.label} out of range", f"{knob.label} must be in [{lo}, {hi}]; using {value}.")
         return value
-
-
-# -- memory of a long session (issue 18) -------------------------------------------------------------
-# A session driven from Python with no browser grew from 440 to 459 MiB between runs 20 and 40 of
-# benchmarks/memory.py (N 20, K 4, five shapes in turn), and viser's replay buffer by 2 messages a run.
-# The RSS is not Python objects (their count stays flat) but glibc's per-thread malloc arenas: every run
-# samples in a new thread and its tensors are freed from others, so freed memory is spread over up to
-# 8 x cores arenas, each with its own high-water mark. With two arenas and a trim after each run the
-# same runs stay at 416-419 MiB from run 20 to run 100, no slower.
-NOTICES_KEPT = 100  # notifications kept for tests and scripts (`notices`); older ones are dropped
-_MALLOC_ARENAS = 2
-_M_ARENA_MAX = -8  # glibc's mallopt parameter number (malloc.h)
-_libc = None
-
-
-def _glibc():
-    """glibc through ctypes, or None on another C library (musl, macOS): then these hooks do nothing."""
-    global _libc
-    if _libc is None:
-        try:
-            lib = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-            _libc = lib if hasattr(lib, "malloc_trim") and hasattr(lib, "mallopt") else False
-        except OSError:
-            _libc = False
-    return _libc or None
-
-
-def _limit_malloc_arenas() -> None:
-    """Cap glibc's malloc arenas at two for this process, unless MALLOC_ARENA_MAX already says how many."""
-    libc = _glibc()
-    if libc is not None and "MALLOC_ARENA_MAX" not in os.environ:
-        libc.mallopt(_M_ARENA_MAX, _MALLOC_ARENAS)
-
-
-def _return_freed_memory() -> None:
-    """Give the memory a finished run freed back to the system (glibc's malloc_trim; a few ms)."""
-    libc = _glibc()
-    if libc is not None:
-        libc.malloc_trim(0)
-
-
-def _drop_spent_removals(server: viser.ViserServer) -> None:
-    """Forget the removal messages that viser's replay buffer keeps for a browser that connects later.
-
-    A server-level session's messages stay in that buffer forever; a removal has already cancelled its
-    creation there, so it tells a new browser nothing, but without a browser they pile up (a chart
-    re-created each run, say). Only messages every connected browser has been sent are dropped.
-    Reaches into viser 1.1.1's buffer: no public API does this; a different viser skips it.
-    """
-    try:
-        buf = server._websock_server.get_message_buffer()
-        with buf.buffer_lock:
-            sent = min(buf.generator_cursors.values(), default=buf.message_counter)
-            spent = [i for i, m in buf.message_from_id.items() if i <= sent and m.lifecycle_phase == "remove"]
-            for i in spent:
-                buf.pop_message_locked(i)
-    except AttributeError:
-        pass

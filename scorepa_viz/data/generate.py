@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import ctypes
+import multiprocessing as mp
+import os
+import signal
+from functools import partial
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -36,3 +41,52 @@ def generate_records(category: str, num: int, seed: int, start: int = 0, coarse_
     """Shapes start .. start + num - 1 of the split seeded `seed`, none of a family in exclude_families."""
     for i in range(start, start + num):
         yield generate_record(category, seed, i, coarse_p, exclude_families=exclude_families)
+
+
+def usable_workers(workers: int, num: int) -> int:
+    """The processes worth starting for `num` shapes: `workers`, at most one per core and one per shape.
+
+    Raises ValueError for fewer than one (a user's --workers 0 must not quietly mean "one").
+    """
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    return max(1, min(workers, os.cpu_count() or 1, num))
+
+
+def _worker_init() -> None:
+    """In each generator process: die with the parent, leave Ctrl-C to it.
+
+    A worker must never outlive its command, however the command ends (a SIGKILL included): Linux's
+    parent-death signal ends it when the parent goes. SIGINT is the parent's to handle (it stops the
+    pool); SIGTERM takes the default action, so `pool.terminate()` ends a worker at once.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the pool's own terminate() still ends the workers
+        pass
+    if os.getppid() == 1:  # the parent died before prctl took effect
+        os._exit(0)
+
+
+def generate_parallel(category: str, num: int, seed: int, workers: int = 1,
+                      exclude_families: Iterable[str] = ()) -> Iterator[ShapeRecord]:
+    """Shapes 0 .. num - 1 of the split seeded `seed`, in order, from up to `usable_workers` processes.
+
+    The same shapes as `generate_records`, whatever the number of workers (each depends on (seed, i) only).
+    """
+    workers = usable_workers(workers, num)
+    exclude = tuple(exclude_families)
+    if workers == 1:
+        yield from generate_records(category, num, seed, exclude_families=exclude)
+        return
+    pool = mp.get_context("fork").Pool(workers, initializer=_worker_init)
+    try:
+        yield from pool.imap(partial(generate_record, category, seed, exclude_families=exclude), range(num),
+                             chunksize=8)
+        pool.close()
+    finally:
+        pool.terminate()  # also on an interrupt or an error: no worker is left behind
+        pool.join()

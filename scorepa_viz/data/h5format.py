@@ -101,6 +101,10 @@ class ShapeFile:
         self.load_meshes = load_meshes
         if not self.path.exists():
             raise DatasetError(f"{self.path}: no such dataset file")
+        if self.path.is_dir():
+            raise DatasetError(f"{self.path}: is a folder; give an HDF5 dataset file (.h5)")
+        if not h5py.is_hdf5(self.path):
+            raise DatasetError(f"{self.path}: not an HDF5 file (a dataset file is HDF5, written by `scorepa-viz data ...`)")
         try:
             with h5py.File(self.path, "r") as f:
                 self.attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}

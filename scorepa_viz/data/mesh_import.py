@@ -70,6 +70,8 @@ def _one_line(e: BaseException) -> str:
 def load_part_meshes(file: str | Path, split_connected: bool = False) -> list[tuple[str, trimesh.Trimesh]]:
     """The parts of one file as (name, mesh in the file's world frame), scene-graph transforms applied."""
     file = Path(file)
+    if file.is_dir():
+        raise MeshImportError(f"{file}: is a folder; give the mesh files themselves (for example {file}/*.glb)")
     if file.suffix.lower() not in SUPPORTED_SUFFIXES:
         raise MeshImportError(f"{file}: unsupported file type {file.suffix or '(none)'!r}; "
                               f"use one of {', '.join(SUPPORTED_SUFFIXES)}")

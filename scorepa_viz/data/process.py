@@ -214,3 +214,21 @@ def validate_record(rec: ShapeRecord, where: str) -> None:
     qn = np.linalg.norm(rec.part_poses[:, 3:], axis=1)
     if np.any(np.abs(qn - 1) > 1e-3):
         raise ValueError(f"{where}: shape {rec.shape_id}: part_poses quaternions are not unit length")
+    if rec.meshes is not None:
+        _validate_meshes(rec.meshes, P, f"{where}: shape {rec.shape_id}")
+
+
+def _validate_meshes(meshes, P: int, where: str) -> None:
+    """Each part's mesh: vertices (V, 3) finite, faces (F, 3) whole numbers indexing them (one per part)."""
+    if len(meshes) != P:
+        raise ValueError(f"{where}: {len(meshes)} part meshes for {P} parts")
+    for i, (v, f) in enumerate(meshes):
+        v, f = np.asarray(v), np.asarray(f)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise ValueError(f"{where}: mesh of part {i}: vertices must be [V, 3], got {list(v.shape)}")
+        if f.ndim != 2 or f.shape[1] != 3 or f.dtype.kind not in "iu":
+            raise ValueError(f"{where}: mesh of part {i}: faces must be [F, 3] whole numbers, got {list(f.shape)} {f.dtype}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{where}: mesh of part {i}: vertices contain NaN or Inf")
+        if f.size and (f.min() < 0 or f.max() >= len(v)):
+            raise ValueError(f"{where}: mesh of part {i}: a face names vertex {int(f.max())}, but there are {len(v)}")
