@@ -9,17 +9,16 @@ on any static web host and open play.html. This script then serves it on 127.0.0
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
+from typing import Literal
 
 import tyro
 
-from scorepa_viz.app.headless import record
-from scorepa_viz.app.replay import serve_replay
-from scorepa_viz.app.server import wait_for_interrupt
-from scorepa_viz.constants import Category
+from scorepa_viz import record, serve_replay
 
 
-def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: int = 0, every: int = 2,
+def main(category: Literal["chair", "table", "lamp"] = "chair", shape: int = 12, samples: int = 4, seed: int = 0, every: int = 2,
          out: Path = Path("chair_replay"), no_serve: bool = False) -> None:
     """Export the replay, then serve it.
 
@@ -40,7 +39,8 @@ def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: 
     httpd, url = serve_replay(folder)
     print(f"open {url}  (Ctrl-C to stop)")
     try:
-        wait_for_interrupt()
+        while True:
+            time.sleep(3600)
     except KeyboardInterrupt:  # Ctrl-C is how this example stops: no traceback
         print("stopped")
     finally:

@@ -1,7 +1,7 @@
 """Record a coarse-to-fine sampling video of a test chair: K samples side by side, every 2nd update.
 
     python examples/record_video.py --category chair --shape 12 --samples 4 --out chair.mp4
-    python examples/record_video.py --sampler pc --sampler.steps 500 --out chair_pc.mp4
+    python examples/record_video.py --sampler pc --steps 500 --out chair_pc.mp4
 
 The frames are rendered by Debian's headless chromium (/usr/bin/chromium) connected to the viewer,
 so the video shows exactly what the viewer shows; step, phase and sigma(t) are drawn into each frame.
@@ -11,18 +11,16 @@ Name the file .gif for a GIF. Same as `scorepa-viz record ...`.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import tyro
 
-from scorepa_viz.app.headless import record
-from scorepa_viz.app.video import parse_size
-from scorepa_viz.cli import SamplerFlags, sampler_config
-from scorepa_viz.constants import Category
+from scorepa_viz import SamplerConfig, record
 
 
-def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: int = 0,
-         sampler: SamplerFlags = SamplerFlags(), every: int = 2, size: str = "1280x720",
-         out: Path = Path("chair.mp4")) -> None:
+def main(category: Literal["chair", "table", "lamp"] = "chair", shape: int = 12, samples: int = 4, seed: int = 0,
+         sampler: Literal["fpc", "pc", "fpc-nodecay", "ode"] = "fpc", steps: int = 250, every: int = 2,
+         width: int = 1280, height: int = 720, out: Path = Path("chair.mp4")) -> None:
     """Record the video.
 
     Args:
@@ -30,13 +28,16 @@ def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: 
         shape: index into the fixed test split.
         samples: K samples side by side.
         seed: seed of the initial noise.
-        sampler: the sampler and its knobs (defaults: the category's).
+        sampler: fpc, pc, fpc-nodecay or ode (its other knobs: the category's defaults).
+        steps: N, the sampler's time steps.
         every: render every n-th update (and the last).
-        size: WIDTHxHEIGHT.
+        width: the video's width in pixels.
+        height: the video's height in pixels.
         out: the .mp4 or .gif to write.
     """
-    written = record(out, category=category, shape=shape, config=sampler_config(sampler, category), samples=samples, seed=seed, every=every,
-                     size=parse_size(size))
+    config = SamplerConfig.for_category(category, sampler=sampler, steps=steps)
+    written = record(out, category=category, shape=shape, config=config, samples=samples, seed=seed, every=every,
+                     size=(width // 2 * 2, height // 2 * 2))  # even sides, as H.264 needs
     print(f"wrote {written['video']}")
 
 

@@ -5,21 +5,16 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 import tyro
 
-from scorepa_viz.assemble import assemble_steps
-from scorepa_viz.checkpoint import load_checkpoint
-from scorepa_viz.data.dataset import collate
-from scorepa_viz.data.h5format import ShapeFile
-from scorepa_viz.geometry import pose6_to_pose7
-from scorepa_viz.metrics import assembly_metrics, qds_wqds
-from scorepa_viz.paths import default_checkpoint, test_split
-from scorepa_viz.constants import Category
-from scorepa_viz.samplers import SamplerConfig
+from scorepa_viz import (SamplerConfig, ShapeFile, assemble_steps, assembly_metrics, collate, default_checkpoint,
+                         load_checkpoint, pose6_to_pose7, qds_wqds, test_split)
 
 
-def main(category: Category = "chair", shape: int = 12, samples: int = 4, seed: int = 0,
+def main(category: Literal["chair", "table", "lamp"] = "chair", shape: int = 12, samples: int = 4, seed: int = 0,
          sampler: str = "fpc") -> None:
     """Sample and score.
 

@@ -51,8 +51,9 @@ from .official import export_official, import_official
 from .app.video import RENDER_FPS, parse_size
 from .atomic import check_output_path
 from .paths import default_checkpoint
-from .samplers import SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
-from .signals import describe as describe_interrupt, exit_status, interruptible
+from .sampler_settings import SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
+from .signals import describe as describe_interrupt, exit_status, interruptible, run_own_exit_handlers
+from .launch import leave_quietly_on_signals
 from .train import TrainConfig, train
 
 
@@ -475,18 +476,23 @@ def main(argv: list[str]) -> int:
 def entrypoint() -> None:
     with interruptible():  # SIGTERM cleans up like Ctrl-C: temporary files go, outputs stay whole
         status = main(sys.argv[1:])
+    # From here on a signal leaves at once with one line (the work is done or cleaned up). Without
+    # this, a signal that landed in the interpreter's teardown, after Python had put back the default
+    # handlers, killed the process silently, in the last second of 6 of 36 eval, train and still runs
+    # (benchmarks/interrupts.py; teardown takes about a second once torch is loaded).
+    leave_quietly_on_signals()
     if status in (128 + signal.SIGINT, 128 + signal.SIGTERM):
-        # Interrupted mid-work: the clean-up has run, but worker threads (torch's, the KD-tree
-        # pool's) may still be inside a task, and the interpreter's teardown around them can crash
-        # (we saw SIGSEGV after the message, rarely; once from an eval stopped while sampling, in a full
-        # test run). Run the exit handlers, then leave at once; faulthandler names the threads' frames
-        # should that crash come again.
+        # Interrupted mid-work: run only our own exit handlers. The libraries' (h5py's converter
+        # unregistration, torch's, logging's) and the interpreter's teardown would run beside worker
+        # threads that may still be inside a task (torch's pool, a KD-tree query), and that crashed
+        # once (SIGSEGV after the message, in a full test run).
         faulthandler.enable()
-        atexit._run_exitfuncs()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-    sys.exit(status)
+        run_own_exit_handlers()
+    else:
+        atexit._run_exitfuncs()  # what a normal exit runs, then no teardown: nothing is left to tear down
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 if __name__ == "__main__":

@@ -19,9 +19,14 @@ def _leave_quietly(signum, frame) -> None:
     os._exit(128 + signum)  # nothing has been written yet: there is nothing to clean up
 
 
-def entrypoint() -> None:
+def leave_quietly_on_signals() -> None:
+    """SIGINT and SIGTERM end the process at once with one line and 128 + the signal number."""
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, _leave_quietly)
+
+
+def entrypoint() -> None:
+    leave_quietly_on_signals()
     from .cli import entrypoint as run  # the heavy imports, deliberately after the handlers
 
     run()

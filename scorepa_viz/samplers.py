@@ -6,6 +6,7 @@ Padded parts (valid False) never move. Norms of the Langevin step size are taken
 batch row) over its real parts, as in Song et al.'s corrector.
 
 Time grid: t_k = linspace(t0, eps, N), k = 0 .. N-1, dt = (t0 - eps) / (N - 1).
+The knobs (`SamplerConfig`), their ranges and wording live in sampler_settings.py.
 """
 
 from __future__ import annotations
@@ -15,108 +16,11 @@ from typing import Callable, Iterator, Literal
 
 import torch
 
+from .sampler_settings import SamplerConfig
 from .sde import VESDE
 
 ScoreFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 Phase = Literal["corrector", "predictor", "final-corrector", "final-predictor", "ode"]
-SamplerName = Literal["fpc", "pc", "fpc-nodecay", "ode"]
-SAMPLERS: tuple[str, ...] = ("fpc", "pc", "fpc-nodecay", "ode")
-NOISE_NORMS: tuple[str, ...] = ("official", "drawn")
-
-
-@dataclass(frozen=True)
-class Knob:
-    """One sampler setting's label and valid values: [lo, hi] for numbers, `choices` for names.
-
-    SamplerConfig checks its fields against these; the viewer builds its controls from them and
-    clamps typed-in numbers to them.
-    """
-
-    label: str
-    lo: float = 0.0
-    hi: float = 0.0
-    integer: bool = False
-    step: float = 1.0  # the GUI's increment
-    choices: tuple[str, ...] = ()
-
-    def check(self, name: str, value) -> None:
-        """Raise ValueError (one line) unless `value` is valid."""
-        if self.choices:
-            if value not in self.choices:
-                raise ValueError(f"unknown {name} {value!r}; choose one of {', '.join(self.choices)}")
-        elif not self.lo <= value <= self.hi or (self.integer and value != int(value)):
-            kind = "an integer" if self.integer else "a number"
-            raise ValueError(f"{name} ({self.label}) must be {kind} in [{self.lo:g}, {self.hi:g}], got {value}")
-
-    def clamp(self, value: float) -> tuple[float, bool]:
-        """(value inside [lo, hi] (rounded for integers), whether it had to change)."""
-        v = float(value)
-        fixed = min(max(v, self.lo), self.hi)
-        if self.integer:
-            fixed = int(round(fixed))
-        return fixed, fixed != v
-
-
-# Every SamplerConfig field's valid values, keyed by field name (a test checks the keys match).
-SAMPLER_KNOBS: dict[str, Knob] = {
-    "sampler": Knob("Sampler", choices=SAMPLERS),
-    "steps": Knob("N steps", 2, 2000, True),
-    "corrector_steps": Knob("C correctors", 0, 10, True),
-    "final_corrector_steps": Knob("C_F final correctors", 0, 500, True),
-    "decay": Knob("d decay", 0.0, 10.0, step=0.1),
-    "snr": Knob("r snr", 0.01, 2.0, step=0.01),
-    "t0": Knob("t0 start time", 0.01, 1.0, step=0.01),
-    "eps": Knob("eps end time", 1e-6, 0.5, step=1e-4),
-    "noise_norm": Knob("Noise norm", choices=NOISE_NORMS),
-}
-
-PAPER_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.12}
-# r for the shipped checkpoints, picked on 24 generated validation shapes per category (not the
-# test split) from r in {0.08, 0.12, 0.16, 0.2, 0.26, 0.34, 0.45}, FPC N 250 + C_F 50, K = 4.
-TUNED_SNR = {"chair": 0.26, "table": 0.26, "lamp": 0.2}
-
-
-@dataclass(frozen=True)
-class SamplerConfig:
-    """Sampler knobs; defaults are the paper's (§3.4, appendix). Valid values: SAMPLER_KNOBS.
-
-    The one per-category setting is r: `SamplerConfig.for_category(category)` gives it.
-    """
-
-    sampler: str = "fpc"
-    steps: int = 250  # N
-    corrector_steps: int = 1  # C
-    final_corrector_steps: int = 50  # C_F (FPC only)
-    decay: float = 1.0  # d: final-stage noise scale (1 - i / C_F) ** d; 0 means no decay
-    snr: float = 0.2  # r: the paper's for chair and table; for_category gives each category's
-    t0: float = 1.0
-    eps: float = 1e-3
-    # The noise norm in the Langevin step size: "official" is sqrt(D x real parts), the expected norm,
-    # as the official sampler computes it; "drawn" is the norm of the noise actually drawn (Song et al.).
-    noise_norm: str = "official"
-
-    def __post_init__(self):
-        for name, knob in SAMPLER_KNOBS.items():
-            knob.check(name, getattr(self, name))
-        if not self.eps < self.t0:
-            raise ValueError(f"need 0 < eps < t0, got eps={self.eps}, t0={self.t0}")
-
-    @classmethod
-    def for_category(cls, category: str, tuned: bool = True, **overrides) -> "SamplerConfig":
-        """The defaults for `category`: the paper's knobs with r tuned for our checkpoints (TUNED_SNR),
-        or the paper's r (PAPER_SNR) when `tuned` is False; `overrides` replace any field."""
-        table = TUNED_SNR if tuned else PAPER_SNR
-        if category not in table:
-            raise ValueError(f"unknown category {category!r}; choose one of {', '.join(table)}")
-        return cls(**{"snr": table[category], **overrides})
-
-    def num_updates(self) -> int:
-        """How many Step records the sampler yields."""
-        N, C, CF = self.steps, self.corrector_steps, self.final_corrector_steps
-        return {"pc": N * (C + 1), "fpc": (N - 1) * (C + 1) + CF + 1,
-                "fpc-nodecay": (N - 1) * (C + 1) + CF + 1, "ode": N}[self.sampler]
-
-
 @dataclass(frozen=True)
 class Step:
     """One update of a sampler. x: current poses (B, P, 6); x_mean: the noise-free mean of this update.

@@ -16,6 +16,7 @@ its own traceback; its parent does the reporting.
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import threading
@@ -25,6 +26,28 @@ from contextlib import contextmanager
 from .atomic import remove_live_temporaries
 
 HANDLED = (signal.SIGINT, signal.SIGTERM)
+_own_exit_handlers: list[tuple] = []
+
+
+def on_exit(fn, *args, **kw) -> None:
+    """Run `fn(*args, **kw)` when the process ends, normally or interrupted (`run_own_exit_handlers`).
+
+    For the project's own clean-ups (a temporary folder, say). The interrupted exit runs only these,
+    not every library's atexit handler: see `cli.entrypoint`.
+    """
+    _own_exit_handlers.append((fn, args, kw))
+    atexit.register(fn, *args, **kw)
+
+
+def run_own_exit_handlers() -> None:
+    """Run what `on_exit` registered, newest first, once each; errors in one do not stop the rest."""
+    while _own_exit_handlers:
+        fn, args, kw = _own_exit_handlers.pop()
+        atexit.unregister(fn)
+        try:
+            fn(*args, **kw)
+        except Exception:
+            pass
 
 
 class Interrupted(KeyboardInterrupt):

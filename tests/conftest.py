@@ -6,6 +6,20 @@ import pytest
 
 from browser_util import launch
 
+BROWSER_FIXTURES = {"browser", "recorded"}  # fixtures that start chromium (test_record's `recorded` records a video)
+ROOT_FIXTURES = {"disks", "small_disk", "full_disk"}
+ROOT_TESTS = ("test_an_unwritable_destination_is_refused_before_the_work", "test_record_onto_a_full_disk")
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tiers: `browser` and `root` follow from a test's fixtures; `slow` is set where the test is."""
+    for item in items:
+        names = set(getattr(item, "fixturenames", ()))
+        if names & BROWSER_FIXTURES:
+            item.add_marker(pytest.mark.browser)
+        if names & ROOT_FIXTURES or item.name.startswith(ROOT_TESTS):
+            item.add_marker(pytest.mark.root)
+
 
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
@@ -23,7 +37,7 @@ def browser(tmp_path_factory):
 def viewer():
     """A viewer on a free local port over three fake chairs and the AssemblingModel stand-in."""
     from scorepa_viz.app import start_viewer
-    from test_app_server import tiny_resources
+    from fixtures import tiny_resources
 
     v = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
     yield v

@@ -7,7 +7,7 @@ from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import start_viewer
 from scorepa_viz.app.keys import phase_start
 from scorepa_viz.samplers import SamplerConfig
-from test_app_server import tiny_resources
+from fixtures import tiny_resources
 
 PHASES = ["prior", "predictor", "corrector", "predictor", "corrector",
           "final-corrector", "final-corrector", "final-corrector", "final-predictor"]

@@ -11,7 +11,7 @@ from scorepa_viz.app import Session, start_viewer
 from scorepa_viz.app.links import LinkState, Links, from_query, to_query
 from scorepa_viz.cli import Command, View
 from scorepa_viz.samplers import SamplerConfig
-from test_app_server import tiny_resources
+from fixtures import tiny_resources
 
 
 def test_a_query_string_reads_back_the_state_it_was_written_from():

@@ -19,7 +19,7 @@ from scorepa_viz.app.recording import PHASE_LABELS, RunScores, format_scores
 from scorepa_viz.samplers import SamplerConfig
 from scorepa_viz.sde import VESDE
 
-from test_app_server import click, small_run, tiny_resources
+from fixtures import click, small_run, tiny_resources
 
 
 def fpc_schedule(steps: int = 250, final: int = 50) -> tuple[np.ndarray, list[str]]:

@@ -29,7 +29,7 @@ from scorepa_viz.geometry import pose6_to_pose7, pose7_to_pose6
 from scorepa_viz.notebook import show
 from scorepa_viz.samplers import SamplerConfig
 from scorepa_viz.sde import VESDE
-from test_app_server import AssemblingModel, small_run, tiny_resources
+from fixtures import AssemblingModel, small_run, tiny_resources
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = SamplerConfig(steps=8, final_corrector_steps=4)

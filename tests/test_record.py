@@ -33,7 +33,7 @@ from scorepa_viz.app.video import (HOLD_S, TITLE_S, Caption, VideoWriter, annota
                                    parse_size, plan_video, run_stem, write_video)
 from scorepa_viz.atomic import OutputError
 from scorepa_viz.samplers import SamplerConfig
-from test_app_server import click, small_run, tiny_resources
+from fixtures import click, small_run, tiny_resources
 from tmpfs_util import tmpfs
 
 STEPS, FINAL, SIZE, FPS, DURATION = 12, 4, (320, 240), 10, 3.0

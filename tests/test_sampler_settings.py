@@ -10,8 +10,8 @@ import viser
 import scorepa_viz.cli as cli
 from scorepa_viz.app import Session
 from scorepa_viz.app.panels import KNOBS
-from scorepa_viz.samplers import PAPER_SNR, SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
-from test_app_server import tiny_resources
+from scorepa_viz.sampler_settings import PAPER_SNR, SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
+from fixtures import tiny_resources
 
 FIELDS = [f.name for f in fields(SamplerConfig)]
 

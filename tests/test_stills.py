@@ -14,7 +14,7 @@ from scorepa_viz.app.still import write_filmstrip
 from scorepa_viz.app.stills import LABEL_H, look_at_wxyz, nearest_frames, parse_sigmas, png_bytes
 from scorepa_viz.geometry import quaternion_to_matrix
 from scorepa_viz.samplers import SamplerConfig
-from test_app_server import tiny_resources
+from fixtures import tiny_resources
 import torch
 
 

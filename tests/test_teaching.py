@@ -25,7 +25,7 @@ from scorepa_viz.geometry import pose6_to_pose7, pose7_to_pose6
 from scorepa_viz.metrics import PA_THRESHOLD, correct_parts
 from scorepa_viz.samplers import SamplerConfig, initial_state, sample_steps
 from scorepa_viz.sde import VESDE
-from test_app_server import AssemblingModel, make_records, tiny_model, tiny_resources
+from fixtures import AssemblingModel, make_records, tiny_model, tiny_resources
 
 SMALL = dict(steps=6, corrector_steps=2, final_corrector_steps=3)
 

@@ -26,7 +26,7 @@ from urllib.parse import parse_qsl, urlencode, urlsplit
 import viser
 
 from ..constants import MAX_SAMPLES
-from ..samplers import SAMPLER_KNOBS, SamplerConfig
+from ..sampler_settings import SAMPLER_KNOBS, SamplerConfig
 from .panels import SEED_MAX
 
 URL_KEY = "scorepa-url"  # our localStorage key (viser stores it as "viser-user:scorepa-url")

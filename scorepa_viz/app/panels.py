@@ -1,20 +1,20 @@
 """The GUI of one session: folders of controls and read-outs, handles named `gui_*`.
 
-Only layout and value ranges live here; what the controls do is wired up in `session.py` (and the
-Record folder in `recorder.py`). The Sampler folder is generated from SamplerConfig's fields and
-their ranges (`samplers.SAMPLER_KNOBS`): a field added there gets its control here.
+Only layout lives here; what the controls do is wired up in `controls.py` (and the Record folder in
+`recorder.py`). The Sampler folder is generated from SamplerConfig's fields and their knobs
+(`sampler_settings.SAMPLER_KNOBS`: range, label, hint, widget): a field added there gets its control here.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import fields, replace
+from dataclasses import fields
 
 import viser
 
 from ..constants import MAX_SAMPLES
 from ..metrics import CA_THRESHOLD, PA_THRESHOLD, QDS_TAU
-from ..samplers import SAMPLER_KNOBS, Knob, SamplerConfig
+from ..sampler_settings import SAMPLER_KNOBS, Knob, SamplerConfig
 from .pacing import PACES
 
 REFERENCE_OPTIONS = ("ground truth", "input parts", "both", "none")
@@ -23,33 +23,6 @@ POSE_OPTIONS = ("noise-free mean x̄", "with noise x")
 RECORD_SIZES = ("browser window", "1280x720", "1280x800", "1920x1080", "640x360")  # video sizes offered by Record
 SEED_MAX = 2**31 - 1
 
-# What the sampler knobs are called on screen (the paper's symbol, then plain words) and what their
-# hints say; their ranges stay SamplerConfig's (samplers.SAMPLER_KNOBS).
-SAMPLER_TEXT: dict[str, tuple[str, str]] = {
-    "sampler": ("Sampler", "pc: predictor-corrector (Song et al.). fpc: PC, then C_F final Langevin corrections "
-                           "with decaying noise (Score-PA, the paper's choice). fpc-nodecay: FPC without the decay. "
-                           "ode: the deterministic probability-flow ODE."),
-    "steps": ("N: time steps", "Predictor steps of the reverse SDE from t0 down to eps. Paper: 250."),
-    "corrector_steps": ("C: correctors per step", "Langevin corrector updates after each predictor step. Paper: 1."),
-    "final_corrector_steps": ("C_F: final correctors", "FPC's Langevin corrections at the end (t = eps), "
-                                                       "noise scaled by (1 - i / C_F)^d. Paper: 50."),
-    "decay": ("d: noise-decay power", "Power of the final stage's noise scale (1 - i / C_F)^d; "
-                                      "0 keeps the full noise. Paper: 1."),
-    "snr": ("r: Langevin step-size ratio (snr)", "Signal-to-noise ratio that sets each corrector's step size "
-                                                 "eps = 2 (r |z| / |score|)^2. Paper: 0.2 for chair and table, "
-                                                 "0.12 for lamp; ours is tuned per category."),
-    "t0": ("t0: start time", "Diffusion time the reverse run starts from (the prior). Paper: 1."),
-    "eps": ("eps: end time", "Diffusion time the reverse run stops at. Paper: 1e-3."),
-    "noise_norm": ("Noise norm", "The |z| in the corrector step size: official = sqrt(6 x real parts), "
-                                 "the expected norm; drawn = the norm of the noise drawn."),
-}
-# Sliders (with a number box beside them) for the knobs a teacher slides; the others stay number boxes.
-SLIDER_MARKS: dict[str, tuple] = {
-    "corrector_steps": (0, 1, 5, 10),
-    "final_corrector_steps": (0, 50, 250, 500),
-    "decay": (0, 1, 5, 10),
-    "snr": (0.01, 0.2, 1, 2),
-}
 # N spans two and a half decades: a linear slider would give 10..250 a tenth of its track. Its number
 # box keeps the real N; a slider over log10 N sits under it (viser's sliders are linear).
 LOG_N_RANGE = (1.0, 3.31)  # log10 N on the slider: 10 .. 2000 (3.31 is past log10 2000 = 3.301, clamped)
@@ -78,8 +51,7 @@ VIEW_KNOBS: dict[str, Knob] = {
     "record_every": Knob("Every n-th update (1-100)", 1, 100, True),
     "record_fps": Knob("Video fps", 1, 60, True),
 }
-KNOBS: dict[str, Knob] = {**{name: replace(knob, label=SAMPLER_TEXT[name][0]) for name, knob in SAMPLER_KNOBS.items()},
-                          **VIEW_KNOBS}
+KNOBS: dict[str, Knob] = {**SAMPLER_KNOBS, **VIEW_KNOBS}  # every typed-in number and choice, by key
 # viser's markdown takes no hint, so the metrics are explained in a folder of their own.
 METRIC_HELP = "\n".join((
     "- **SCD**: shape chamfer distance between the assembled and the true point clouds (mean squared "
@@ -126,8 +98,7 @@ class Panels:
             # One control per SamplerConfig field, named gui_<field> (gui_sampler, gui_steps, ...).
             self.sampler_handles: dict[str, viser.GuiInputHandle] = {}
             for name in sampler_fields():
-                handle = self._control(gui, KNOBS[name], getattr(defaults, name), SAMPLER_TEXT[name][1],
-                                       SLIDER_MARKS.get(name))
+                handle = self._control(gui, SAMPLER_KNOBS[name], getattr(defaults, name))
                 self.sampler_handles[name] = handle
                 setattr(self, f"gui_{name}", handle)
                 if name == "steps":
@@ -199,9 +170,10 @@ class Panels:
         self.gui_sigma_plot: viser.GuiUplotHandle | None = None
 
     @staticmethod
-    def _control(gui: viser.GuiApi, knob: Knob, value, hint: str | None = None,
-                 marks: tuple | None = None) -> viser.GuiInputHandle:
-        """A dropdown for a knob with choices, a slider (number box beside it) when it has marks, else a number input."""
+    def _control(gui: viser.GuiApi, knob: Knob, value, hint: str | None = None) -> viser.GuiInputHandle:
+        """A dropdown for a knob with choices, a slider (number box beside it) when it has marks, else a number
+        input; `hint` overrides the knob's own."""
+        hint, marks = hint or knob.hint, knob.marks
         if knob.choices:
             return gui.add_dropdown(knob.label, knob.choices, initial_value=value, hint=hint)
         lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)

@@ -20,7 +20,6 @@ one self-contained page (its scripts inlined), and it plays a recording handed t
 
 from __future__ import annotations
 
-import atexit
 import base64
 import contextlib
 import functools
@@ -39,6 +38,7 @@ from urllib.parse import quote
 import viser
 
 from ..atomic import atomic_path
+from ..signals import on_exit
 from .address import url_host
 from .recording import Cancelled
 from .resources import Resources
@@ -251,7 +251,7 @@ def serve_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 0
 def _with_client(recording: Path) -> Path:
     """A temporary folder with viser's client and a copy of `recording` (removed at exit)."""
     root = Path(tempfile.mkdtemp(prefix="scorepa-replay-"))
-    atexit.register(shutil.rmtree, root, ignore_errors=True)
+    on_exit(shutil.rmtree, root, ignore_errors=True)
     shutil.copytree(client_build(), root, dirs_exist_ok=True)
     shutil.copyfile(recording, root / recording.name)
     return root
