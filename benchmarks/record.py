@@ -1,6 +1,6 @@
 """Where the time of a headless `scorepa-viz record` goes, piece by piece (issue 16: 1.2 s a frame before).
 
-Runs `scorepa_viz.app.headless.record(...)` in this process with timers wrapped around its pieces:
+Runs `scorepa_viz.app.capture.headless.record(...)` in this process with timers wrapped around its pieces:
 
   resources      load the checkpoint and the test split
   viewer         start the viser server
@@ -40,9 +40,10 @@ from pathlib import Path
 
 import viser
 
-from scorepa_viz.app import headless, session as session_mod, video
+from scorepa_viz.app import session as session_mod
+from scorepa_viz.app.capture import encode, headless, video
 from scorepa_viz.app.server import Viewer
-from scorepa_viz.app.video import parse_size
+from scorepa_viz.app.capture.plan import parse_size
 
 PIECES = ("resources", "viewer", "chromium", "connect", "sampling", "framing", "scene update",
           "render wait", "caption", "encode", "finish")
@@ -90,9 +91,9 @@ def instrument(t: Timers) -> None:
     t.wrap(session_mod.Session, "show_frame", "scene update", only_capturing=True)
     t.wrap(viser.ClientHandle, "get_render", "render wait", only_capturing=True)
     t.wrap(video, "annotate", "caption", only_capturing=True)
-    t.wrap(video.VideoWriter, "append", "encode", only_capturing=True)
-    t.wrap(video.VideoWriter, "close", "finish", only_capturing=True)
-    t.wrap(video, "check_video", "finish", only_capturing=True)
+    t.wrap(encode.VideoWriter, "append", "encode", only_capturing=True)
+    t.wrap(encode.VideoWriter, "close", "finish", only_capturing=True)
+    t.wrap(encode, "check_video", "finish", only_capturing=True)
 
 
 def probe(session, size: tuple[int, int], n: int) -> dict[str, float]:
@@ -157,7 +158,7 @@ def main() -> int:
     headless.record(out, **kw)
     total = time.perf_counter() - t0
 
-    frames = video.count_frames(out) if hasattr(video, "count_frames") else None
+    frames = encode.count_frames(out)
     pieces = {p: round(t.seconds.get(p, 0.0), 3) for p in PIECES}
     # "other": what no timer covered (the capture loop's own overhead counts as other too).
     pieces["other"] = round(total - sum(v for k, v in pieces.items() if k != "other"), 3)

@@ -33,7 +33,7 @@ import numpy as np
 import tyro
 
 from scorepa_viz.app import run_viewer
-from scorepa_viz.app.scene import screen_overlaps
+from scorepa_viz.app.scene.nodes import screen_overlaps
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"

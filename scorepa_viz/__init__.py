@@ -24,8 +24,8 @@ _API = {
     "pose6_to_pose7": "geometry",                                # the sampler's poses as translation + quaternion
     "assembly_metrics": "metrics", "qds_wqds": "metrics",        # SCD, PA, CA; QDS / WQDS over a set
     "default_checkpoint": "paths", "test_split": "paths",        # the shipped files
-    "run_viewer": "app.server", "record": "app.headless",        # the viewer; a video or replay, headless
-    "write_filmstrip": "app.still", "serve_replay": "app.replay",
+    "run_viewer": "app.server", "record": "app.capture.headless",        # the viewer; a video or replay, headless
+    "write_filmstrip": "app.capture.headless", "serve_replay": "app.capture.replay",
     "show": "notebook",                                          # the viewer or a replay inside Jupyter
 }
 __all__ = sorted(_API)

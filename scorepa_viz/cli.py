@@ -31,11 +31,10 @@ import tyro
 from tqdm import tqdm
 
 from .app.address import check_serve_address
-from .app.headless import CHROMIUM, record
+from .app.capture.headless import CHROMIUM, record, write_filmstrip
 from .app.links import LinkState
-from .app.still import write_filmstrip
-from .app.stills import DEFAULT_SIGMAS
-from .app.replay import serve_replay
+from .app.capture.stills import DEFAULT_SIGMAS
+from .app.capture.replay import serve_replay
 from .app.server import run_viewer, wait_for_interrupt
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .constants import CATEGORIES, MAX_SAMPLES, Category
@@ -48,7 +47,7 @@ from .data.preview import render_grid
 from .evaluate import check_outputs, run_evaluation
 from .metrics_official import BATCH_SIZE
 from .official import export_official, import_official
-from .app.video import RENDER_FPS, parse_size
+from .app.capture.plan import RENDER_FPS, parse_size
 from .atomic import check_output_path
 from .paths import default_checkpoint
 from .sampler_settings import SAMPLER_KNOBS, TUNED_SNR, SamplerConfig

@@ -8,7 +8,7 @@ on the same 6-D state the sampler moves (translation xyz, then Euler xyz radians
 alike; padded parts stay at zero. The network's score S(Q_t, t) gives the one-step (Tweedie)
 estimate of the clean pose, E[Q_0 | Q_t] = Q_t + sigma_t^2 S(Q_t, t); the training loss at that draw
 is lambda(t) ||S - grad log p_0t||^2 = ||sigma_t S + z||^2 (loss.dsm_loss), zero exactly when the
-estimate lands on Q_0. No viser and no file I/O here: the viewer (app/noising.py) draws these.
+estimate lands on Q_0. No viser and no file I/O here: the viewer (app/teaching/forward_noising.py) draws these.
 """
 
 from __future__ import annotations

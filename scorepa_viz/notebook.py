@@ -122,7 +122,7 @@ def _live(res, shape, seed, samples, compare, config, autostart, port, height) -
 
 
 def _replay(res, shape, seed, samples, compare, config, every, fps, height) -> Replay:
-    from .app.replay import private_server, record_replay, single_file_html
+    from .app.capture.replay import private_server, record_replay, single_file_html
     from .app.session import Session
 
     server = private_server()

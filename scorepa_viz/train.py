@@ -294,115 +294,168 @@ def train(cfg: TrainConfig) -> Path:
         raise
 
 
+@dataclass
+class _Run:
+    """What one training process holds while it trains: the networks, the optimiser, the count and the clock."""
+
+    net: nn.Module
+    ema: nn.Module
+    opt: torch.optim.Optimizer
+    step: int = 0
+    elapsed: float = 0.0
+
+
 def _train(cfg: TrainConfig, out: Path, rank: int, world: int, device: torch.device, aside: Path | None) -> Path:
+    """Algorithm 1 in named steps: start (or resume), then step, validate and save, and export at the end."""
     records = load_records(cfg.data_path(), cfg.category)
     val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED))
-
-    net = build_network(cfg).to(device)
-    ema = build_network(cfg).to(device)
-    if cfg.init and not (cfg.resume and (out / "last.pt").exists()):
-        net.load_state_dict(_init_weights(cfg).state_dict())
-        print(f"initialised from {cfg.init}")
-    ema.load_state_dict(net.state_dict())
-    ema.eval()
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
-    step, elapsed = 0, 0.0
-    last = out / "last.pt"
-    if cfg.resume and last.exists():
-        # weights_only=True: the resume state is tensors and numbers only, loaded without unpickling code.
-        try:
-            state = torch.load(last, map_location=device, weights_only=True)
-            _check_same_run(state, cfg, net)
-            net.load_state_dict(state["net"])
-            ema.load_state_dict(state["ema"])
-            opt.load_state_dict(state["opt"])
-            step, elapsed = int(state["step"]), float(state["elapsed"])
-        except ForeignRunError as e:
-            raise ValueError(f"{last}: can't resume from it: {e}") from None
-        except (RuntimeError, KeyError, TypeError, ValueError, EOFError, OSError, pickle.UnpicklingError) as e:
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise ValueError(f"{last}: can't resume from it (corrupt, or a run of another model: {first[:200]})") from None
-        if rank == 0:
-            _cut_log(out / "log.jsonl", step)
-            print(f"resumed {last} at step {step}")
-    loss_module = _LossModule(net, cfg)
+    run = _start(cfg, out, rank, device)
+    loss_module = _LossModule(run.net, cfg)
     if world > 1:
         loss_module = nn.parallel.DistributedDataParallel(loss_module)
     # Each process draws its own batches: seed by (seed, rank, step) so a resume continues the stream.
     gen = torch.Generator()
-    log_path = out / "log.jsonl"
-    n_points = cfg.score_net.encoder_points if cfg.model == "score" else cfg.bglobal_net.encoder_points
-    bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.model} {cfg.category}", disable=rank != 0)
-    t_start = time.time() - elapsed
-    amp = autocast_dtype(cfg, device)
+    bar = tqdm(total=cfg.steps, initial=run.step, desc=f"train {cfg.model} {cfg.category}", disable=rank != 0)
+    t_start = time.time() - run.elapsed
     val_metrics: dict = {}
     stop = False
-    while step < cfg.steps and not stop:
-        gen.manual_seed(hash((cfg.seed, rank, step)) % (2**63))
-        idx = torch.randint(len(records), (cfg.optim.batch_size,), generator=gen).tolist()
-        batch = collate([records[i] for i in idx], shuffle=True, generator=gen)
-        keep = torch.randperm(batch.part_pcs.shape[2], generator=gen)[:n_points]
-        batch.part_pcs = batch.part_pcs[:, :, keep]
-        batch = batch.to(device)
+    while run.step < cfg.steps and not stop:
+        batch = _draw_batch(records, cfg, gen, rank, run.step, device)
         time_frac = (time.time() - t_start) / (60 * cfg.time_budget_min) if cfg.time_budget_min else 0.0
-        lr = lr_at(step, cfg.optim, cfg.steps, time_frac)
-        for g in opt.param_groups:
-            g["lr"] = lr
-        with torch.autocast(device.type, dtype=amp or torch.bfloat16, enabled=amp is not None):
-            loss = loss_module(batch, gen)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        gnorm = nn.utils.clip_grad_norm_(net.parameters(), cfg.optim.grad_clip)
-        opt.step()
-        with torch.no_grad():
-            d = min(cfg.optim.ema_decay, (1 + step) / (10 + step))  # warm-up of the EMA
-            for pe, p in zip(ema.parameters(), net.parameters()):
-                pe.lerp_(p, 1 - d)
-            for be, b in zip(ema.buffers(), net.buffers()):
-                be.copy_(b)
-        step += 1
-        elapsed = time.time() - t_start
-        if cfg.time_budget_min is not None and elapsed > 60 * cfg.time_budget_min:
-            stop = True
-        paused = cfg.stop_at is not None and step >= cfg.stop_at and step < cfg.steps
+        lr = lr_at(run.step, cfg.optim, cfg.steps, time_frac)
+        loss, gnorm = _step(run, loss_module, batch, gen, cfg, lr, device)
+        run.elapsed = time.time() - t_start
+        stop = cfg.time_budget_min is not None and run.elapsed > 60 * cfg.time_budget_min
+        paused = cfg.stop_at is not None and cfg.stop_at <= run.step < cfg.steps
         if rank == 0:
             bar.update(1)
-            bar.set_postfix(loss=f"{loss.item():.3f}", lr=f"{lr:.1e}")
-            rec = {"step": step, "loss": round(loss.item(), 5), "grad_norm": round(float(gnorm), 4),
-                   "lr": lr, "elapsed_s": round(elapsed, 1)}
-            if (step % cfg.val_every == 0 or step == cfg.steps or stop) and not paused:
-                val_metrics = validate(ema, val_records, cfg)
-                rec["val"] = val_metrics
-                tqdm.write(f"step {step}: val {val_metrics}")
-            _append_log(log_path, rec)
-            if step % cfg.save_every == 0 or step == cfg.steps or stop or paused:
-                _save_state(last, {"net": net.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
-                                   "step": step, "elapsed": elapsed, "run": _run_identity(cfg)})
-                if aside is not None:  # this run can now be resumed: the earlier one goes
-                    shutil.rmtree(aside, ignore_errors=True)
-                    aside = None
+            bar.set_postfix(loss=f"{loss:.3f}", lr=f"{lr:.1e}")
+            val_metrics = _log_validate_save(run, cfg, out, val_records, loss, gnorm, lr, stop, paused) or val_metrics
+            if aside is not None and (out / "last.pt").exists():  # this run can now be resumed: the earlier one goes
+                shutil.rmtree(aside, ignore_errors=True)
+                aside = None
         if paused:
             bar.close()
-            print(f"paused at step {step}; continue with --resume")
-            if world > 1:
-                torch.distributed.destroy_process_group()
-            return last
+            print(f"paused at step {run.step}; continue with --resume")
+            _leave_group(world)
+            return out / "last.pt"
     bar.close()
+    export = _export(run, cfg, out, len(records), world, device, val_metrics) if rank == 0 else _export_path(cfg, out)
+    _leave_group(world)
+    return export
+
+
+def _start(cfg: TrainConfig, out: Path, rank: int, device: torch.device) -> _Run:
+    """The networks and optimiser: fresh, from --init, or resumed from out/last.pt (--resume)."""
+    net = build_network(cfg).to(device)
+    ema = build_network(cfg).to(device)
+    last = out / "last.pt"
+    if cfg.init and not (cfg.resume and last.exists()):
+        net.load_state_dict(_init_weights(cfg).state_dict())
+        print(f"initialised from {cfg.init}")
+    ema.load_state_dict(net.state_dict())
+    ema.eval()
+    run = _Run(net, ema, torch.optim.AdamW(net.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay))
+    if cfg.resume and last.exists():
+        _resume(run, cfg, last, device)
+        if rank == 0:
+            _cut_log(out / "log.jsonl", run.step)
+            print(f"resumed {last} at step {run.step}")
+    return run
+
+
+def _resume(run: _Run, cfg: TrainConfig, last: Path, device: torch.device) -> None:
+    """Load the resume state into `run`; ValueError (one line) for a file of another run or a corrupt one."""
+    # weights_only=True: the resume state is tensors and numbers only, loaded without unpickling code.
+    try:
+        state = torch.load(last, map_location=device, weights_only=True)
+        _check_same_run(state, cfg, run.net)
+        run.net.load_state_dict(state["net"])
+        run.ema.load_state_dict(state["ema"])
+        run.opt.load_state_dict(state["opt"])
+        run.step, run.elapsed = int(state["step"]), float(state["elapsed"])
+    except ForeignRunError as e:
+        raise ValueError(f"{last}: can't resume from it: {e}") from None
+    except (RuntimeError, KeyError, TypeError, ValueError, EOFError, OSError, pickle.UnpicklingError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{last}: can't resume from it (corrupt, or a run of another model: {first[:200]})") from None
+
+
+def _draw_batch(records, cfg: TrainConfig, gen: torch.Generator, rank: int, step: int, device: torch.device):
+    """The batch of `step`: shapes drawn with replacement, parts shuffled, `encoder_points` points per part."""
+    n_points = cfg.score_net.encoder_points if cfg.model == "score" else cfg.bglobal_net.encoder_points
+    gen.manual_seed(hash((cfg.seed, rank, step)) % (2**63))
+    idx = torch.randint(len(records), (cfg.optim.batch_size,), generator=gen).tolist()
+    batch = collate([records[i] for i in idx], shuffle=True, generator=gen)
+    keep = torch.randperm(batch.part_pcs.shape[2], generator=gen)[:n_points]
+    batch.part_pcs = batch.part_pcs[:, :, keep]
+    return batch.to(device)
+
+
+def _step(run: _Run, loss_module: nn.Module, batch, gen: torch.Generator, cfg: TrainConfig, lr: float,
+          device: torch.device) -> tuple[float, float]:
+    """One optimiser step at learning rate `lr`, then the EMA; returns (loss, gradient norm)."""
+    for g in run.opt.param_groups:
+        g["lr"] = lr
+    amp = autocast_dtype(cfg, device)
+    with torch.autocast(device.type, dtype=amp or torch.bfloat16, enabled=amp is not None):
+        loss = loss_module(batch, gen)
+    run.opt.zero_grad(set_to_none=True)
+    loss.backward()
+    gnorm = nn.utils.clip_grad_norm_(run.net.parameters(), cfg.optim.grad_clip)
+    run.opt.step()
+    with torch.no_grad():
+        d = min(cfg.optim.ema_decay, (1 + run.step) / (10 + run.step))  # warm-up of the EMA
+        for pe, p in zip(run.ema.parameters(), run.net.parameters()):
+            pe.lerp_(p, 1 - d)
+        for be, b in zip(run.ema.buffers(), run.net.buffers()):
+            be.copy_(b)
+    run.step += 1
+    return loss.item(), float(gnorm)
+
+
+def _log_validate_save(run: _Run, cfg: TrainConfig, out: Path, val_records, loss: float, gnorm: float, lr: float,
+                       stop: bool, paused: bool) -> dict | None:
+    """The log line of this step; validation and the resume state when they are due. Returns new val metrics."""
+    step, val_metrics = run.step, None
+    rec = {"step": step, "loss": round(loss, 5), "grad_norm": round(gnorm, 4), "lr": lr,
+           "elapsed_s": round(run.elapsed, 1)}
+    if (step % cfg.val_every == 0 or step == cfg.steps or stop) and not paused:
+        val_metrics = validate(run.ema, val_records, cfg)
+        rec["val"] = val_metrics
+        tqdm.write(f"step {step}: val {val_metrics}")
+    _append_log(out / "log.jsonl", rec)
+    if step % cfg.save_every == 0 or step == cfg.steps or stop or paused:
+        _save_state(out / "last.pt", {"net": run.net.state_dict(), "ema": run.ema.state_dict(),
+                                      "opt": run.opt.state_dict(), "step": step, "elapsed": run.elapsed,
+                                      "run": _run_identity(cfg)})
+    return val_metrics
+
+
+def _export_path(cfg: TrainConfig, out: Path) -> Path:
     suffix = "" if cfg.model == "score" else f"_{cfg.model}"
-    export = out / f"{cfg.category}{suffix}.safetensors"
-    if rank == 0:
-        save_checkpoint(export, ema.cpu(), {
-            "category": cfg.category,
-            "data": {"path": str(cfg.data_path()), "shapes": len(records),
-                     "provenance": _jsonable(ShapeFile(cfg.data_path()).attrs)},
-            "training": {"steps": step, "wall_time_s": round(elapsed, 1), "world_size": world,
-                         "device": device.type, "config": _jsonable(asdict(cfg))},
-            "validation": val_metrics,
-        })
-        print(f"saved {export}")
+    return out / f"{cfg.category}{suffix}.safetensors"
+
+
+def _export(run: _Run, cfg: TrainConfig, out: Path, n_shapes: int, world: int, device: torch.device,
+            val_metrics: dict) -> Path:
+    """The EMA weights as the run's checkpoint, with its data, training and validation in the JSON."""
+    export = _export_path(cfg, out)
+    save_checkpoint(export, run.ema.cpu(), {
+        "category": cfg.category,
+        "data": {"path": str(cfg.data_path()), "shapes": n_shapes,
+                 "provenance": _jsonable(ShapeFile(cfg.data_path()).attrs)},
+        "training": {"steps": run.step, "wall_time_s": round(run.elapsed, 1), "world_size": world,
+                     "device": device.type, "config": _jsonable(asdict(cfg))},
+        "validation": val_metrics,
+    })
+    print(f"saved {export}")
+    return export
+
+
+def _leave_group(world: int) -> None:
     if world > 1:
         torch.distributed.destroy_process_group()
-    return export
 
 
 def _set_aside(out: Path) -> Path | None:

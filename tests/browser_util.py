@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from scorepa_viz.app.headless import launch_chromium
+from scorepa_viz.app.capture.headless import launch_chromium
 
 TIMEOUT_MS = 60_000  # software WebGL on two shared cores is slow to start
 

@@ -10,23 +10,42 @@ import scorepa_viz.app
 APP = Path(scorepa_viz.app.__file__).parent
 
 
-def module_imports(tree: ast.Module) -> set[str]:
-    """The app modules a module imports at its top level (relative `.x` or absolute scorepa_viz.app.x)."""
+def module_name(path: Path) -> str:
+    """A module's dotted name inside scorepa_viz.app: "session", "scene.stage", "capture" (a package)."""
+    parts = list(path.relative_to(APP).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def module_imports(tree: ast.Module, name: str, is_package: bool) -> set[str]:
+    """The app modules a module imports at its top level, by dotted name (relative imports resolved)."""
+    here = name.split(".") if is_package else name.split(".")[:-1]
     found = set()
     for node in tree.body:
+        targets: list[str] = []
         if isinstance(node, ast.ImportFrom):
-            if node.level == 1:
-                found |= {node.module.split(".")[0]} if node.module else {a.name for a in node.names}
-            elif node.level == 0 and (node.module or "").startswith("scorepa_viz.app."):
-                found.add(node.module.split(".")[2])
+            if node.level:
+                up = node.level - 1
+                if up > len(here):  # above scorepa_viz.app: not an app module
+                    continue
+                base = here[:len(here) - up] if up else here
+                mod = base + (node.module.split(".") if node.module else [])
+                targets = [".".join(mod)] if node.module else [".".join(mod + [a.name]) for a in node.names]
+                if up == len(here) and not node.module:  # `from .. import x` at the top of app: x is outside
+                    targets = [t for t in targets if (APP / f"{t}.py").exists() or (APP / t).is_dir()]
+            elif (node.module or "").startswith("scorepa_viz.app."):
+                targets = [node.module[len("scorepa_viz.app."):]]
         elif isinstance(node, ast.Import):
-            found |= {a.name.split(".")[2] for a in node.names if a.name.startswith("scorepa_viz.app.")}
-    return found
+            targets = [a.name[len("scorepa_viz.app."):] for a in node.names if a.name.startswith("scorepa_viz.app.")]
+        found |= {t.strip(".") for t in targets if t.strip(".")}
+    return {t for t in found if t in ALL}
+
+
+ALL = {module_name(p) for p in APP.rglob("*.py")}
 
 
 def app_graph() -> dict[str, set[str]]:
-    return {p.stem: module_imports(ast.parse(p.read_text(), str(p)))
-            for p in sorted(APP.glob("*.py")) if p.stem != "__init__"}
+    return {module_name(p): module_imports(ast.parse(p.read_text(), str(p)), module_name(p), p.stem == "__init__")
+            for p in sorted(APP.rglob("*.py")) if module_name(p)}
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -60,7 +79,7 @@ def test_the_cycle_finder_finds_a_planted_cycle():
 
 def test_app_modules_import_each_other_without_a_circle():
     graph = app_graph()
-    assert {"session", "stage", "panels", "resources", "server"} <= set(graph)
+    assert {"session", "scene.stage", "controls.layout", "resources", "server"} <= set(graph)
     assert find_cycle(graph) is None, f"import cycle: {' -> '.join(find_cycle(graph))}"
 
 
@@ -71,16 +90,16 @@ def test_the_session_knows_nothing_of_videos_replays_or_the_server():
         for dep in graph[todo.pop()] - reach:
             reach.add(dep)
             todo.append(dep)
-    assert not reach & {"video", "replay", "recorder", "headless", "server"}
+    assert not {m for m in reach if m.startswith("capture") or m == "server"}, reach
 
 
 def test_no_app_module_imports_inside_a_function_or_behind_type_checking():
     hidden = []
-    for p in sorted(APP.glob("*.py")):
+    for p in sorted(APP.rglob("*.py")):
         tree = ast.parse(p.read_text(), str(p))
         for fn in ast.walk(tree):
             if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                hidden += [f"{p.name}:{n.lineno}" for n in ast.walk(fn) if isinstance(n, (ast.Import, ast.ImportFrom))]
+                hidden += [f"{module_name(p)}:{n.lineno}" for n in ast.walk(fn) if isinstance(n, (ast.Import, ast.ImportFrom))]
             if isinstance(fn, ast.If) and "TYPE_CHECKING" in ast.unparse(fn.test):
                 hidden.append(f"{p.name}:{fn.lineno} (TYPE_CHECKING)")
     assert not hidden, f"imports hidden in functions: {hidden}"

@@ -20,7 +20,7 @@ from scorepa_viz.app import Resources, Session, run_viewer, start_viewer
 from scorepa_viz.palette import part_colors
 from scorepa_viz.samplers import SamplerConfig
 
-from fixtures import AssemblingModel, click, make_records, small_run, tiny_model, tiny_resources  # noqa: F401
+from fixtures import click, make_records, small_run, tiny_model, tiny_resources
 
 
 def sampling_threads() -> list[threading.Thread]:
@@ -267,7 +267,7 @@ def test_out_of_range_typed_numbers_are_clamped_and_notified(session):
 
 
 def test_viewer_metrics_wrap_assembly_metrics_on_hand_checked_samples():
-    from scorepa_viz.app.recording import Cancelled, ShapeTruth, viewer_metrics
+    from scorepa_viz.app.trace import Cancelled, ShapeTruth, viewer_metrics
     from scorepa_viz.geometry import pose6_to_pose7, pose7_to_pose6
     from scorepa_viz.metrics import assembly_metrics, qds_wqds
 

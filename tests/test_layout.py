@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from browser_util import TIMEOUT_MS, wait_until
-from scorepa_viz.app import scene as sc
-from scorepa_viz.app.panels import log_from_steps, steps_from_log
-from scorepa_viz.app.stage import FRAME_FOV
+from scorepa_viz.app.scene import nodes as sc
+from scorepa_viz.app.controls.layout import log_from_steps, steps_from_log
+from scorepa_viz.app.scene.stage import FRAME_FOV
 from test_app_browser import number_box, open_viewer
 
 WIDE_TABLE = (np.array([-1.1, -0.35, -0.5]), np.array([1.1, 0.35, 0.5]))  # wider than the old 1.5 spacing

@@ -15,7 +15,7 @@ import viser
 
 from scorepa_viz.app import Session
 from scorepa_viz.app.pacing import FINAL_SHARE, PACES, paced_frames, video_frames
-from scorepa_viz.app.recording import PHASE_LABELS, RunScores, format_scores
+from scorepa_viz.app.trace import PHASE_LABELS, RunScores, format_scores
 from scorepa_viz.samplers import SamplerConfig
 from scorepa_viz.sde import VESDE
 

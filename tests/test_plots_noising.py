@@ -24,7 +24,7 @@ from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz import noising
 from scorepa_viz.app import Session, start_viewer
 from scorepa_viz.app.charts import CURSOR_LABEL, phase_spans, timeline_data
-from scorepa_viz.app.replay import REPLAY_HTML, export_replay
+from scorepa_viz.app.capture.replay import REPLAY_HTML, export_replay
 from scorepa_viz.geometry import pose6_to_pose7, pose7_to_pose6
 from scorepa_viz.notebook import show
 from scorepa_viz.samplers import SamplerConfig
@@ -243,7 +243,7 @@ def test_the_example_notebook_is_small_valid_nbformat_without_outputs():
     assert all({"cell_type", "metadata", "source", "id"} <= set(c) for c in nb["cells"])
     code = [c for c in nb["cells"] if c["cell_type"] == "code"]
     assert code and all(c["outputs"] == [] and c["execution_count"] is None for c in code)
-    assert any("scorepa_viz.notebook import show" in "".join(c["source"]) for c in code)
+    assert any("from scorepa_viz import SamplerConfig, show" in "".join(c["source"]) for c in code)
     assert (REPO / "examples" / "notebook.ipynb").stat().st_size < 10_000
 
 

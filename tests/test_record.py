@@ -26,11 +26,12 @@ from PIL import Image
 
 from browser_util import TIMEOUT_MS, launch, page_pixels, wait_until
 from scorepa_viz.app import Session, start_viewer
-from scorepa_viz.app.headless import record
-from scorepa_viz.app.recorder import Recorder
-from scorepa_viz.app.replay import REPLAY_FILE, serve_replay
-from scorepa_viz.app.video import (HOLD_S, TITLE_S, Caption, VideoWriter, annotate, count_frames, frame_indices,
-                                   parse_size, plan_video, run_stem, write_video)
+from scorepa_viz.app.capture.headless import record
+from scorepa_viz.app.capture.record_panel import Recorder
+from scorepa_viz.app.capture.replay import REPLAY_FILE, serve_replay
+from scorepa_viz.app.capture.plan import HOLD_S, TITLE_S, frame_indices, parse_size, plan_video
+from scorepa_viz.app.capture.captions import Caption, annotate, run_stem
+from scorepa_viz.app.capture.encode import VideoWriter, count_frames, write_video
 from scorepa_viz.atomic import OutputError
 from scorepa_viz.samplers import SamplerConfig
 from fixtures import click, small_run, tiny_resources

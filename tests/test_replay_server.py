@@ -7,7 +7,7 @@ import urllib.request
 
 import pytest
 
-from scorepa_viz.app.replay import serve_replay
+from scorepa_viz.app.capture.replay import serve_replay
 
 
 @pytest.fixture()

@@ -9,7 +9,7 @@ import viser
 
 import scorepa_viz.cli as cli
 from scorepa_viz.app import Session
-from scorepa_viz.app.panels import KNOBS
+from scorepa_viz.app.controls.layout import KNOBS
 from scorepa_viz.sampler_settings import PAPER_SNR, SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
 from fixtures import tiny_resources
 

@@ -10,8 +10,8 @@ from PIL import Image
 
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import start_viewer
-from scorepa_viz.app.still import write_filmstrip
-from scorepa_viz.app.stills import LABEL_H, look_at_wxyz, nearest_frames, parse_sigmas, png_bytes
+from scorepa_viz.app.capture.headless import write_filmstrip
+from scorepa_viz.app.capture.stills import LABEL_H, look_at_wxyz, nearest_frames, parse_sigmas, png_bytes
 from scorepa_viz.geometry import quaternion_to_matrix
 from scorepa_viz.samplers import SamplerConfig
 from fixtures import tiny_resources

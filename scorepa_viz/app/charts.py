@@ -25,8 +25,8 @@ import numpy as np
 import viser
 
 from .keys import stage_of
-from .panels import Panels
-from .recording import Recording, RunScores, format_scores
+from .controls.layout import Panels
+from .trace import RunTrace, RunScores, format_scores
 
 LANE_RGB = ("rgb(31,119,180)", "rgb(214,39,40)")  # SCD-plot colour families: lane 0 blue-ish, lane 1 red-ish
 HINT = "Metrics appear when a run completes: SCD, PA and CA per sample, QDS and WQDS across samples."
@@ -153,14 +153,14 @@ class Charts:
         self._drawn = None
         p.gui_metrics.content = WAITING if waiting else HINT
 
-    def show(self, recs: list[Recording], scores: list[RunScores], frames: np.ndarray, n_frames: int) -> None:
+    def show(self, recs: list[RunTrace], scores: list[RunScores], frames: np.ndarray, n_frames: int) -> None:
         """The metrics table of every row and both charts in full (the final metrics revealed)."""
         self.panels.gui_metrics.content = "\n\n".join(format_scores(f"{rec.name} ({rec.config.sampler})", s)
                                                       for rec, s in zip(recs, scores))
         self.revealed = True
         self.follow(recs, scores, min(self._frame, n_frames - 1))
 
-    def follow(self, recs: list[Recording], scores: list[RunScores], frame: int) -> None:
+    def follow(self, recs: list[RunTrace], scores: list[RunScores], frame: int) -> None:
         """Put the cursor at recorded `frame`: σ(t) over the frames so far, SCD (when scored) up to it or in full."""
         self._frame = int(frame)
         n = max((r.n_frames for r in recs), default=0)
@@ -207,7 +207,7 @@ class Charts:
     def _cursor_series(self):
         return viser.uplot.Series(label=CURSOR_LABEL, stroke=CURSOR_RGB, width=2.0, points=NO_POINTS)
 
-    def _draw_sigma(self, recs: list[Recording], n: int, cursor: float) -> None:
+    def _draw_sigma(self, recs: list[RunTrace], n: int, cursor: float) -> None:
         p = self.panels
         series = [viser.uplot.Series(label="update")]
         ys = []
@@ -223,7 +223,7 @@ class Charts:
         series += self._band_series() + [self._cursor_series()]
         p.gui_sigma_plot = self._plot(p.gui_sigma_plot, data, series, "σ(t) vs update (log)", 2.0, (lo, hi), n, 0.3)
 
-    def _draw_scd(self, recs: list[Recording], scores: list[RunScores], cursor: float) -> None:
+    def _draw_scd(self, recs: list[RunTrace], scores: list[RunScores], cursor: float) -> None:
         p = self.panels
         frames = scores[0].curve_frames.astype(np.float64)
         series = [viser.uplot.Series(label="update")]

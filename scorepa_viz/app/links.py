@@ -27,7 +27,7 @@ import viser
 
 from ..constants import MAX_SAMPLES
 from ..sampler_settings import SAMPLER_KNOBS, SamplerConfig
-from .panels import SEED_MAX
+from .controls.layout import SEED_MAX
 
 URL_KEY = "scorepa-url"  # our localStorage key (viser stores it as "viser-user:scorepa-url")
 TRUE = ("1", "true", "yes", "on")

@@ -25,8 +25,8 @@ from ..model import Condition, ModelConfig, ScoreNet
 from .. import paths
 from ..palette import part_colors
 from ..samplers import SamplerConfig
-from .recording import ShapeTruth
-from .scene import PartGeometry
+from .trace import ShapeTruth
+from .scene.nodes import PartGeometry
 
 # The network used when no checkpoint exists yet (clearly labelled UNTRAINED in the GUI).
 UNTRAINED_CONFIG = ModelConfig(**CPU_NET)

@@ -10,7 +10,7 @@ import torch
 from ..assemble import assemble_steps
 from ..model import ScoreNet
 from ..samplers import SamplerConfig, Step, initial_state
-from .recording import Recording, RunScores, ShapeTruth, score_recording
+from .trace import RunTrace, RunScores, ShapeTruth, score_recording
 from .resources import PreparedShape
 
 
@@ -26,17 +26,17 @@ class Job:
 
 @dataclass(frozen=True)
 class RunResult:
-    """What the last run left: its state, one Recording and (when scored) one RunScores per sampler row."""
+    """What the last run left: its state, one RunTrace and (when scored) one RunScores per sampler row."""
 
     state: str  # idle | sampling | metrics | done | stopped | error
     shape: PreparedShape | None
-    recordings: tuple[Recording, ...]
+    recordings: tuple[RunTrace, ...]
     scores: tuple[RunScores, ...]
     stats: dict[str, float]
 
 
 class Run:
-    """The rows of a Job, each a sampler generator and the Recording its updates land in."""
+    """The rows of a Job, each a sampler generator and the RunTrace its updates land in."""
 
     def __init__(self, job: Job, model: ScoreNet):
         shape, K, sde = job.shape, job.k, model.sde
@@ -48,7 +48,7 @@ class Run:
         # Every row continues from the same generator state: "Compare" rows share x_T, and each row
         # reproduces what its sampler alone would draw with this seed.
         after_prior = gen.get_state()
-        self._rows: list[tuple[Iterator[Step], Recording, dict]] = []
+        self._rows: list[tuple[Iterator[Step], RunTrace, dict]] = []
         for name, cfg in job.lanes:
             g = torch.Generator()
             g.set_state(after_prior)
@@ -56,7 +56,7 @@ class Run:
             steps = assemble_steps(model, None, cfg, K, g, condition=(cond, valid), x_T=x_T,
                                    on_score=lambda s, box=box: box.__setitem__("score", s))
             sigma_T = float(sde.marginal_std(torch.tensor(cfg.t0, dtype=torch.float64)))
-            self._rows.append((iter(steps), Recording.start(name, cfg, x_T, sigma_T), box))
+            self._rows.append((iter(steps), RunTrace.start(name, cfg, x_T, sigma_T), box))
         self._active = list(self._rows)
         self.recordings = [rec for _, rec, _ in self._rows]
 
@@ -82,6 +82,6 @@ class Run:
         return bool(self._active)
 
 
-def score_run(recordings: list[Recording], truth: ShapeTruth, frames, cancelled: Callable[[], bool]) -> list[RunScores]:
+def score_run(recordings: list[RunTrace], truth: ShapeTruth, frames, cancelled: Callable[[], bool]) -> list[RunScores]:
     """Each row's scores at `frames` (recording.score_recording); raises Cancelled when `cancelled()` turns true."""
     return [score_recording(rec, truth, frames, cancelled=cancelled) for rec in recordings]

@@ -16,10 +16,10 @@ from ..samplers import SamplerConfig
 from .address import check_serve_address, url_host
 from .keys import Keys
 from .links import LinkState, Links
-from .recorder import Recorder
+from .capture.record_panel import Recorder
 from .resources import Resources, load_resources
 from .session import Session
-from .stills import Stills
+from .capture.stills import Stills
 from .workarounds import guard_http_paths
 
 

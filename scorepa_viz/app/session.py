@@ -3,8 +3,8 @@
 Public API, used alike by the GUI callbacks, the headless recorder and tests:
 `sample(config, shape, k, seed)`, `stop()`, `wait()`, `load_shape(i)`, `show_frame(f)`,
 `toggle_play()`, and the read-outs `result` (the last run), `frames` (its recorded frame count),
-`state`, `frame`. Drawing is the `stage`'s (stage.py), the Metrics folder the `charts`' (charts.py),
-the controls the `panels`' (panels.py); videos and replays attach from outside (recorder.py).
+`state`, `frame`. Drawing is the `stage`'s (scene/stage.py), the Metrics folder the `charts`' (charts.py),
+the controls the `panels`' (controls/layout.py); videos and replays attach from outside (capture/).
 
 Threads. GUI callbacks run on viser's thread pool. Sampling runs in one background thread per session
 (`scorepa-sample-*`) and replay in another (`scorepa-play-*`); starting either first cancels and joins
@@ -42,15 +42,15 @@ import viser
 
 from ..samplers import SamplerConfig
 from .charts import Charts
-from .controls import wire_controls
-from .noising import ForwardNoising
+from .controls.callbacks import wire_controls
+from .teaching.forward_noising import ForwardNoising
 from .pacing import HOLD_S, paced_frames
-from .panels import KNOBS, SEED_MAX, Panels
-from .recording import Cancelled, Recording, RunScores, curve_frames
+from .controls.layout import KNOBS, SEED_MAX, Panels
+from .trace import Cancelled, RunTrace, RunScores, curve_frames
 from .resources import PreparedShape, Resources, prepare_shape
 from .runs import Job, Run, RunResult, score_run
-from .stage import Stage
-from .teaching import Teaching
+from .scene.stage import Stage
+from .teaching.aids import Teaching
 from .threads import Background
 from .workarounds import drop_spent_removals, limit_malloc_arenas, return_freed_memory
 
@@ -77,7 +77,7 @@ class Session:
         self.closed = False
 
         self.shape: PreparedShape | None = None
-        self.recordings: list[Recording] = []
+        self.recordings: list[RunTrace] = []
         self.scores: list[RunScores] = []
         self.state = "idle"  # idle | sampling | metrics | done | stopped | error
         self.frame = 0
@@ -97,7 +97,7 @@ class Session:
         self.charts = Charts(target.gui, self.panels, self)
         wire_controls(self)
         self.noising = ForwardNoising(self)
-        self.teaching = Teaching(self)  # ghost, split update, part colours (teaching.py)
+        self.teaching = Teaching(self)  # ghost, split update, part colours (teaching/aids.py)
         self.load_shape(0)
 
     # -- read-outs -------------------------------------------------------------------------------
@@ -281,7 +281,7 @@ class Session:
         self.panels.gui_play.icon = viser.Icon.PLAYER_PAUSE
         self._player.start(self._play)
 
-    # -- tasks over a finished run (recorder.py) ---------------------------------------------------
+    # -- tasks over a finished run (capture/record_panel.py) ---------------------------------------------------
     def run_task(self, fn, name: str = "record") -> bool:
         """Run `fn(cancel: threading.Event)` in a background thread over the recorded run.
 
@@ -485,7 +485,7 @@ class Session:
         self._worker.stop()
         self._player.stop()
 
-    # -- for the controls (controls.py) ------------------------------------------------------------
+    # -- for the controls (controls/callbacks.py) ------------------------------------------------------------
     def _set_quietly(self, handle: viser.GuiInputHandle, value) -> None:
         """Assign a GUI value without running this session's callbacks for it."""
         self._quiet.on = True

@@ -15,6 +15,13 @@ import threading
 
 import viser
 
+try:  # viser 1.1.1 serves through websockets' asyncio server (see guard_http_paths)
+    import websockets.asyncio.server as ws_server
+    from websockets.datastructures import Headers
+    from websockets.http11 import Response
+except ImportError:
+    ws_server = Headers = Response = None
+
 # -- memory of a long session (issue 18) -------------------------------------------------------------
 # A session driven from Python with no browser grew from 440 to 459 MiB between runs 20 and 40 of
 # benchmarks/memory.py (N 20, K 4, five shapes in turn), and viser's replay buffer by 2 messages a run.
@@ -85,11 +92,7 @@ _guarded = False
 def guard_http_paths() -> None:
     """Wrap the `process_request` that viser hands to websockets' `serve` (once per process)."""
     global _guarded
-    try:
-        import websockets.asyncio.server as ws_server
-        from websockets.datastructures import Headers
-        from websockets.http11 import Response
-    except ImportError:  # another websockets: leave viser as it is
+    if ws_server is None:  # another websockets: leave viser as it is
         return
     with _guard_lock:
         if _guarded:
@@ -98,14 +101,14 @@ def guard_http_paths() -> None:
 
         def guarded_serve(*args, process_request=None, **kw):
             if process_request is not None:
-                process_request = _guard(process_request, Response, Headers)
+                process_request = _guard(process_request)
             return serve(*args, process_request=process_request, **kw)
 
         ws_server.serve = guarded_serve
         _guarded = True
 
 
-def _guard(process, Response, Headers):
+def _guard(process):
     def answer(status: http.HTTPStatus):
         return Response(status.value, status.phrase.upper(), Headers())
 

@@ -1,6 +1,6 @@
 """What a sampling run leaves behind: every update's poses, and the metrics of its samples.
 
-A `Recording` holds one sampler's run of K samples of one shape as frames: frame 0 is the prior
+A `RunTrace` holds one sampler's run of K samples of one shape as frames: frame 0 is the prior
 draw x_T, frame i (1..n_updates) the i-th `Step` of the sampler. Memory is tiny next to a browser
 tab: (frames, K, P, 6) float32 twice plus the score translation, e.g. 550 x 10 x 20 x 15 x 4 B = 6.6 MB.
 No viser here: the session draws from it, tests read it.
@@ -29,7 +29,7 @@ PHASE_LABELS = {
 
 
 @dataclass
-class Recording:
+class RunTrace:
     """Frames of one sampler run. x, x_mean: (frames, K, P, 6); score_t: (frames, K, P, 3).
 
     score_t[i] is the translation part of the score the i-th update was computed from (zero at frame
@@ -55,7 +55,7 @@ class Recording:
     noise: torch.Tensor | None = None
 
     @classmethod
-    def start(cls, name: str, config: SamplerConfig, x_T: torch.Tensor, sigma_T: float) -> "Recording":
+    def start(cls, name: str, config: SamplerConfig, x_T: torch.Tensor, sigma_T: float) -> "RunTrace":
         """Preallocate for config.num_updates() updates after the prior draw x_T (K, P, 6)."""
         n = config.num_updates() + 1
         K, P, _ = x_T.shape
@@ -132,7 +132,7 @@ class ShapeTruth:
 
 @dataclass(frozen=True)
 class RunScores:
-    """Metrics of the K final samples of one Recording, and SCD along the run.
+    """Metrics of the K final samples of one RunTrace, and SCD along the run.
 
     scd (K,) squared-distance units; pa, ca (K,) fractions in [0, 1]; qds, wqds floats; best: the
     sample with the lowest SCD; curve_frames (F,) frame indices; curve_scd (F, K).
@@ -186,7 +186,7 @@ def curve_frames(n_frames: int, count: int = 30) -> np.ndarray:
     return np.unique(np.linspace(0, n_frames - 1, min(count, n_frames)).round().astype(np.int64))
 
 
-def score_recording(rec: Recording, truth: ShapeTruth, frames: np.ndarray, curve_points: int = 200,
+def score_recording(rec: RunTrace, truth: ShapeTruth, frames: np.ndarray, curve_points: int = 200,
                     cancelled=lambda: False) -> RunScores:
     """Metrics of the final frame (full clouds) and SCD at `frames` (clamped to this run's last frame).
 

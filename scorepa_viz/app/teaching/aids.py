@@ -15,7 +15,7 @@ and parts coloured by correctness or by semantic label.
   matches them), red when not; or one colour per semantic label (seat, leg, back, ...) when the data
   carries labels. Each with a legend.
 
-The pure functions (`tweedie_pose6`, `split_terms`, `placed_parts`, `label_colors`) read a Recording and
+The pure functions (`tweedie_pose6`, `split_terms`, `placed_parts`, `label_colors`) read a RunTrace and
 know no viser; `Teaching` draws them into a session's stage and owns its GUI folder. The session calls
 `show_shape` when it loads a shape and `draw` inside each frame's atomic update (under its `_draw` lock).
 """
@@ -30,11 +30,11 @@ import numpy as np
 import torch
 import viser
 
-from ..geometry import pose6_to_pose7
-from ..metrics import PA_THRESHOLD, correct_parts, gather_poses, match_equivalent_parts
-from . import scene as sc
-from .panels import POSE_OPTIONS
-from .recording import Recording, ShapeTruth
+from ...geometry import pose6_to_pose7
+from ...metrics import PA_THRESHOLD, correct_parts, gather_poses, match_equivalent_parts
+from ..scene import nodes as sc
+from ..controls.layout import POSE_OPTIONS
+from ..trace import RunTrace, ShapeTruth
 
 GHOST_OPACITY = 0.3
 GHOST_WHITE = 0.55  # point clouds have no opacity: ghost points are their colour blended this far to white
@@ -48,7 +48,7 @@ NO_LABELS = "this data carries no semantic labels: parts keep their own colours"
 
 
 # -- the math of the aids (no viser) -----------------------------------------------------------------
-def tweedie_pose6(rec: Recording, frame: int) -> torch.Tensor | None:
+def tweedie_pose6(rec: RunTrace, frame: int) -> torch.Tensor | None:
     """The denoised estimate of update `frame`: x_{frame-1} + σ(t)² score, (K, P, 6); None at frame 0 (no score yet)."""
     if frame < 1 or rec.score is None:
         return None
@@ -56,7 +56,7 @@ def tweedie_pose6(rec: Recording, frame: int) -> torch.Tensor | None:
     return rec.x[frame - 1] + sigma2 * rec.score[frame]
 
 
-def ghost_pose7(rec: Recording, frame: int) -> np.ndarray | None:
+def ghost_pose7(rec: RunTrace, frame: int) -> np.ndarray | None:
     """`tweedie_pose6` as poses (K, P, 7) float32, translation + wxyz (rotation from its Euler xyz part)."""
     x0 = tweedie_pose6(rec, frame)
     return None if x0 is None else pose6_to_pose7(x0).numpy().astype(np.float32)
@@ -71,7 +71,7 @@ class Term:
     vector: torch.Tensor
 
 
-def step_frames(rec: Recording, frame: int) -> list[int]:
+def step_frames(rec: RunTrace, frame: int) -> list[int]:
     """The updates of the PC step `frame` belongs to, up to and including it (a final-stage or ODE update: itself)."""
     if frame < 1:
         return []
@@ -83,7 +83,7 @@ def step_frames(rec: Recording, frame: int) -> list[int]:
     return list(range(first, frame + 1))
 
 
-def split_terms(rec: Recording, frame: int) -> list[Term]:
+def split_terms(rec: RunTrace, frame: int) -> list[Term]:
     """The terms of the PC step so far at `frame`, in the order the sampler added them.
 
     A predictor adds its drift then its noise, a corrector its Langevin step then its noise (a noise-free
@@ -164,7 +164,7 @@ class Teaching:
         self._ghosts: dict[int, tuple[object, list]] = {}  # id(AssemblyNodes) -> (those nodes, ghost part nodes)
         self._split: dict[int, tuple[object, viser.ArrowsHandle, int]] = {}  # id(nodes) -> (nodes, arrows, count)
         self._coloured: dict[int, tuple[object, np.ndarray]] = {}  # id(nodes) -> (nodes, the colours they wear)
-        self._placed: dict[tuple, tuple[Recording, np.ndarray]] = {}  # (id(rec), frame, noisy) -> (rec, (K, P) bool)
+        self._placed: dict[tuple, tuple[RunTrace, np.ndarray]] = {}  # (id(rec), frame, noisy) -> (rec, (K, P) bool)
         self.placed: list[np.ndarray] = []  # per row, (K, P) bool of the frame last drawn (correctness mode)
         with gui.add_folder("Estimate, split, colours"):
             self.gui_ghost = gui.add_checkbox(
@@ -213,7 +213,7 @@ class Teaching:
                 self._colour_refs()
                 self._show_legend()
 
-    def draw(self, recs: list[Recording], frame: int) -> None:
+    def draw(self, recs: list[RunTrace], frame: int) -> None:
         """The aids at recorded `frame` for every row (clamped per row), as the stage has just posed them."""
         stage = self.session.stage
         noisy = stage.panels.gui_poses.value == POSE_OPTIONS[1]  # the poses the stage drew
@@ -254,7 +254,7 @@ class Teaching:
         self._ghosts[id(nodes)] = (nodes, parts)
         return parts
 
-    def _draw_ghosts(self, rec: Recording, lane: list, j: int) -> None:
+    def _draw_ghosts(self, rec: RunTrace, lane: list, j: int) -> None:
         pose7 = ghost_pose7(rec, j) if self.gui_ghost.value else None
         for k, nodes in enumerate(lane):
             if pose7 is None:
@@ -272,7 +272,7 @@ class Teaching:
     def split_part(self) -> int:
         return int(str(self.gui_split_part.value).split(" ")[0])
 
-    def _draw_split(self, rec: Recording, lane: list, j: int, noisy: bool) -> str:
+    def _draw_split(self, rec: RunTrace, lane: list, j: int, noisy: bool) -> str:
         terms = split_terms(rec, j) if self.gui_split.value and rec.move is not None else []
         p = min(self.split_part(), rec.x.shape[2] - 1)
         scale = float(self.gui_split_scale.value)
@@ -312,7 +312,7 @@ class Teaching:
             return ""
         return self._split_text(rec, terms, 0, p)
 
-    def _split_text(self, rec: Recording, terms: list[Term], k: int, p: int) -> str:
+    def _split_text(self, rec: RunTrace, terms: list[Term], k: int, p: int) -> str:
         """Sample k's terms for part p: |translation| and |rotation| each, ε of a Langevin step, and the sum check."""
         rows = ["| update | term | ‖Δt‖ | ‖Δrot‖ rad |", "|---|---|---|---|"]
         total = torch.zeros(6, dtype=torch.float64)
@@ -349,7 +349,7 @@ class Teaching:
     def mode(self) -> str:
         return self.gui_colour.value
 
-    def verdicts(self, rec: Recording, j: int, noisy: bool) -> np.ndarray:
+    def verdicts(self, rec: RunTrace, j: int, noisy: bool) -> np.ndarray:
         """(K, P) bool: each drawn part of row `rec` passes the PA test at frame j (cached per frame)."""
         key = (id(rec), j, noisy)
         entry = self._placed.get(key)
@@ -376,7 +376,7 @@ class Teaching:
         for part, rgb in zip(nodes.parts, colors):
             _set_color(part, rgb)
 
-    def _colour_lane(self, rec: Recording, lane: list, j: int, noisy: bool) -> None:
+    def _colour_lane(self, rec: RunTrace, lane: list, j: int, noisy: bool) -> None:
         mode = self.mode()
         if mode == COLOUR_OPTIONS[1]:
             ok = self.verdicts(rec, j, noisy)

@@ -14,12 +14,12 @@ import numpy as np
 import torch
 import viser
 
-from ..geometry import apply_pose7
-from . import scene as sc
-from .pacing import FINAL_PHASES
-from .panels import DRAW_OPTIONS, POSE_OPTIONS, Panels
-from .recording import Recording, RunScores
-from .resources import PreparedShape
+from ...geometry import apply_pose7
+from . import nodes as sc
+from ..pacing import FINAL_PHASES
+from ..controls.layout import DRAW_OPTIONS, POSE_OPTIONS, Panels
+from ..trace import RunTrace, RunScores
+from ..resources import PreparedShape
 
 
 PANEL_PX = 330  # width of viser's control panel over the right of the canvas, CSS pixels
@@ -251,7 +251,7 @@ class Stage:
             for nodes in lane:
                 nodes.resize_trace(self.scene, trace_len)
 
-    def draw(self, recs: list[Recording], frame: int) -> list[str]:
+    def draw(self, recs: list[RunTrace], frame: int) -> list[str]:
         """Pose every row at recorded `frame` (clamped per row); returns each row's read-out line."""
         p = self.panels
         noisy = p.gui_poses.value == POSE_OPTIONS[1]
@@ -266,7 +266,7 @@ class Stage:
         return lines
 
     @staticmethod
-    def _draw_lane(rec: Recording, nodes: list[sc.AssemblyNodes], j: int, noisy: bool,
+    def _draw_lane(rec: RunTrace, nodes: list[sc.AssemblyNodes], j: int, noisy: bool,
                    trace_len: int, arrow_scale: float, area: tuple[np.ndarray, np.ndarray]) -> None:
         """Pose a lane's K samples at frame j; parts outside their area (lo, hi) fade, trails only at small σ."""
         pose7 = rec.pose7(j, noisy)  # (K, P, 7)

@@ -23,9 +23,9 @@ import viser
 import viser.transforms as vtf
 from PIL import Image, ImageDraw
 
-from .recording import Cancelled
-from .session import Session
-from .video import _font, run_stem
+from ..trace import Cancelled
+from ..session import Session
+from .captions import _font, run_stem
 
 DEFAULT_SIGMAS = (5.0, 1.0, 0.3, 0.1, 0.03)
 PANEL = (360, 360)  # one filmstrip panel, width x height, pixels

@@ -1,7 +1,7 @@
 """The GUI of one session: folders of controls and read-outs, handles named `gui_*`.
 
-Only layout lives here; what the controls do is wired up in `controls.py` (and the Record folder in
-`recorder.py`). The Sampler folder is generated from SamplerConfig's fields and their knobs
+Only layout lives here; what the controls do is wired up in `callbacks.py` (and the Record folder in
+`capture/record_panel.py`). The Sampler folder is generated from SamplerConfig's fields and their knobs
 (`sampler_settings.SAMPLER_KNOBS`: range, label, hint, widget): a field added there gets its control here.
 """
 
@@ -12,10 +12,10 @@ from dataclasses import fields
 
 import viser
 
-from ..constants import MAX_SAMPLES
-from ..metrics import CA_THRESHOLD, PA_THRESHOLD, QDS_TAU
-from ..sampler_settings import SAMPLER_KNOBS, Knob, SamplerConfig
-from .pacing import PACES
+from ...constants import MAX_SAMPLES
+from ...metrics import CA_THRESHOLD, PA_THRESHOLD, QDS_TAU
+from ...sampler_settings import SAMPLER_KNOBS, Knob, SamplerConfig
+from ..pacing import PACES
 
 REFERENCE_OPTIONS = ("ground truth", "input parts", "both", "none")
 DRAW_OPTIONS = ("meshes", "point clouds")

@@ -16,9 +16,9 @@ import numpy as np
 import torch
 import viser
 
-from .. import noising
-from ..geometry import pose6_to_pose7, pose7_to_pose6
-from . import scene as sc
+from ... import noising
+from ...geometry import pose6_to_pose7, pose7_to_pose6
+from ..scene import nodes as sc
 
 FRONT = sc.LANE_GAP  # the row's distance in front of the ground truth (+z, towards the camera)
 MIN_LOG_SIGMA = -2.0  # σ = 0.01: the scale where a part's exact place is decided

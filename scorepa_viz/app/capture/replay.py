@@ -37,13 +37,15 @@ from urllib.parse import quote
 
 import viser
 
-from ..atomic import atomic_path
-from ..signals import on_exit
-from .address import url_host
-from .recording import Cancelled
-from .resources import Resources
-from .session import Session
-from .video import caption, frame_indices, run_title, video_framing
+from ...atomic import atomic_path
+from ...signals import on_exit
+from ..address import url_host
+from ..trace import Cancelled
+from ..resources import Resources
+from ..session import Session
+from .captions import caption, run_title
+from .plan import frame_indices
+from .video import video_framing
 
 REPLAY_FILE = "recording.viser"
 REPLAY_HTML = "replay.html"  # the single-file replay

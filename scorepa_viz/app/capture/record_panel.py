@@ -12,11 +12,13 @@ from pathlib import Path
 
 import viser
 
-from .panels import RECORD_SIZES
-from .recording import Cancelled
+from ..controls.layout import RECORD_SIZES
+from ..trace import Cancelled
 from .replay import export_replay
-from .session import Session
-from .video import GIF_FPS, capture_video, parse_size, run_stem
+from ..session import Session
+from .plan import GIF_FPS, parse_size
+from .video import capture_video
+from .captions import run_stem
 
 
 def recordings_dir() -> Path:

@@ -14,20 +14,23 @@ import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 from playwright.sync_api import sync_playwright
 from tqdm import tqdm
 
-from ..atomic import check_output_path
-from ..constants import MAX_SAMPLES
-from ..samplers import SamplerConfig
+from ...atomic import check_output_path
+from ...constants import MAX_SAMPLES
+from ...samplers import SamplerConfig
 from .replay import export_replay, private_server
-from .resources import Resources, load_resources
-from .server import start_viewer
-from .session import Session
-from .video import (GIF_FPS, GIF_MAX_FRAMES, RENDER_FPS, VideoWriter, capture_video, frame_indices, plan_video,
-                    settle_camera, video_format, video_framing)
+from ..resources import Resources, load_resources
+from ..server import start_viewer
+from ..session import Session
+from .plan import GIF_FPS, GIF_MAX_FRAMES, RENDER_FPS, frame_indices, plan_video, video_format
+from .encode import VideoWriter
+from .video import capture_video, settle_camera, video_framing
+from .stills import DEFAULT_SIGMAS, PANEL, filmstrip, parse_sigmas
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -237,3 +240,45 @@ def _export(session: Session, replay_out, every: int, fps: float, progress: bool
         return export_replay(session, replay_out, every=every, fps=fps, on_progress=lambda n, _: bar.update(n - bar.n))
     finally:
         bar.close()
+
+# -- the filmstrip, headless (scorepa-viz still) -------------------------------------------------
+
+def write_filmstrip(out: str | os.PathLike, *, category: str = "chair", shape: int = 0,
+                    levels: Sequence[float] = DEFAULT_SIGMAS, config: SamplerConfig | None = None, seed: int = 0,
+                    panel: tuple[int, int] = PANEL, checkpoint=None, data=None, resources=None,
+                    chromium: str | None = None) -> Path:
+    """Sample one test shape (one sample) in a headless viewer and write its filmstrip PNG to `out`; returns it."""
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        raise ValueError(f"--out must be a .png, got {out.name}")
+    levels = parse_sigmas(levels)
+    chromium = chromium or CHROMIUM
+    check_chromium(chromium)
+    if resources is None:
+        resources = load_resources(category, checkpoint, data, samples=1)
+    if not 0 <= shape < len(resources.shapes):
+        raise ValueError(f"--shape must be in [0, {len(resources.shapes) - 1}], got {shape}")
+    viewer = start_viewer(resources, host="127.0.0.1", port=0)
+    try:
+        with sync_playwright() as pw, tempfile.TemporaryDirectory(prefix="scorepa-chromium-") as profile:
+            ctx = launch_chromium(pw, profile, (max(panel[0], 640), max(panel[1], 480)), chromium)
+            try:
+                page = ctx.pages[0] if ctx.pages else ctx.new_page()
+                page.goto(viewer.url)
+                session = viewer.wait_for_session(CONNECT_TIMEOUT_S)
+                session.sample(config=config or resources.initial_config(), shape=shape, k=1, seed=seed,
+                               compare=False)
+                time.sleep(0.05)
+                session.wait()
+                if session.state != "done":
+                    raise RuntimeError(f"sampling did not finish: {session.panels.gui_status.content}")
+                img = filmstrip(session, levels, panel)
+            finally:
+                ctx.close()
+    finally:
+        viewer.stop()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    img.save(tmp, format="PNG")
+    os.replace(tmp, out)
+    return out

@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 
 
-from .panels import KNOBS, log_from_steps, steps_from_log
+from .layout import KNOBS, log_from_steps, steps_from_log
 
 # Between the two halves of `show_numbers_again`: long enough that the browser applies them as two
 # renders (each batch is sent after viser's ~1/60 s window and GUI-only batches apply on arrival).

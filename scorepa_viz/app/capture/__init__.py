@@ -1,0 +1,1 @@
+"""Capture: videos (plan, captions, encode, video), the Record folder, stills and filmstrips, replays, headless recording."""

@@ -1,0 +1,139 @@
+"""Videos of a sampling run: which updates to show, the title card and captions, the framing, mp4 / GIF writing.
+
+One capture path for the viewer's Record button and for `scorepa-viz record`. `plan_video` picks the
+recorded frame of every video frame: a title card (category, shape, sampler settings), the run
+spread evenly in log σ(t) as the playback paces it (or every n-th update), then a hold on the final
+assembly with its metrics. For each distinct frame the session draws that recorded frame (one atomic
+batch), the browser tab renders exactly it (`Session.render_frame` -> viser's `get_render`), the
+caption (step, phase, σ(t); the metrics at the end) is drawn into the pixels with PIL and the frame
+goes to the writer, which writes a temporary file that replaces the target only once it reads back
+whole (scorepa_viz.atomic).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+import viser
+from PIL import Image
+
+from ...atomic import check_output_path
+from ..trace import Cancelled
+from ..session import Session
+from .captions import Caption, annotate, caption, metrics_lines, run_title, title_card
+from .encode import write_video
+from .plan import GIF_MAX_FRAMES, HOLD_S, RENDER_FPS, TITLE_S, plan_video, video_format
+
+Progress = Callable[[int, int], None]  # (renders done, renders in all)
+
+
+def camera_pose(client: viser.ClientHandle) -> tuple[np.ndarray, np.ndarray, float]:
+    """The tab's current view as (wxyz, position, vertical fov in radians)."""
+    cam = client.camera
+    return np.array(cam.wxyz), np.array(cam.position), float(cam.fov)
+
+
+def settle_camera(client: viser.ClientHandle, quiet_s: float = 0.5, timeout_s: float = 10.0) -> None:
+    """Wait until the tab stops reporting camera moves (viser's client animates a camera change)."""
+    deadline = time.monotonic() + timeout_s
+    last, since = client.camera.update_timestamp, time.monotonic()
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
+        now = client.camera.update_timestamp
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+
+
+def video_framing(session: Session, aspect: float, fov: float) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at) fitting the whole layout, labels included, into a `aspect` (w / h) frame of
+    vertical `fov`: the stage's own fit, with no GUI panel to leave room for."""
+    return session.stage.fit_camera(aspect, fov)
+
+
+def _render(session: Session, frame: int, size: tuple[int, int], camera: tuple, twice: bool) -> np.ndarray:
+    """The tab's render of recorded `frame` at exactly `size` (width, height).
+
+    twice: render it again and keep the second. viser's labels lay out their glyphs one browser
+    frame after a text change, so the first render after the labels appear (the first frame) or
+    change (the final metrics) would show them stale.
+    """
+    W, H = size
+    image = session.render_frame(frame, H, W, camera)
+    if twice:
+        image = session.render_frame(frame, H, W, camera)
+    if image.shape[:2] != (H, W):  # never seen; keep the promise of the asked size anyway
+        image = np.asarray(Image.fromarray(image[..., :3]).resize((W, H), Image.Resampling.LANCZOS))
+    return image
+
+
+def capture_video(session: Session, path: str | os.PathLike, every: int | None = None, fps: float = 30.0,
+                  size: tuple[int, int] = (1280, 720), fmt: str | None = None, camera: tuple | None = None,
+                  cancel: Callable[[], bool] = lambda: False, on_progress: Progress | None = None, *,
+                  frames: int | None = None, duration: float | None = None, render_fps: float | None = RENDER_FPS,
+                  title_s: float = TITLE_S, hold_s: float = HOLD_S, seed: int | None = None) -> Path:
+    """Write the session's run as a captioned video: a title card, the run, a hold on the result.
+
+    Which updates are shown: `plan_video` (every `every`-th update, or `frames` / `duration` spread
+    evenly in log σ(t); default a 10 s video). session: a client session (its browser tab renders
+    the frames). size: (width, height), even; the video is exactly that size. fmt: "mp4" or "gif"
+    (default: from the extension). camera: (wxyz, position, fov) for every frame (default: the
+    tab's view when the capture starts, so orbiting meanwhile does not shake the video). Trajectories
+    are off while it renders; the final metrics show only on the held last frame.
+
+    Written atomically: to a temporary file beside `path`, re-opened and its frames counted, then
+    renamed over `path`. On any failure, Cancelled (`cancel()` turned true between frames) or an
+    interrupt, the temporary file goes and an existing `path` is left as it was. Returns the path.
+    Raises ValueError without a recorded run, OutputError (one line) when the disk can't take it.
+    """
+    recs = list(session.recordings)
+    if not recs:
+        raise ValueError("nothing recorded yet: sample first")
+    path = Path(path)
+    fmt = fmt or video_format(path)
+    longest = max(recs, key=lambda r: r.n_frames)
+    plan = plan_video(longest.sigma[: longest.n_frames], longest.phase[: longest.n_frames], fps, frames=frames,
+                      duration=duration, every=every, title_s=title_s, hold_s=hold_s, render_fps=render_fps)
+    if fmt == "gif" and plan.n_frames > GIF_MAX_FRAMES:
+        raise ValueError(f"a GIF takes at most {GIF_MAX_FRAMES} frames, this one needs {plan.n_frames}: "
+                         f"lower --fps or --duration, or write an mp4")
+    check_output_path(path)
+    camera = camera if camera is not None else camera_pose(session.target)
+    title = run_title(session)
+    p = session.panels
+    back_to, traces = session.frame, p.gui_traces.value
+    last = session.frames - 1
+    session._set_quietly(p.gui_traces, False)  # trails off in a video: at high σ they are lines across the view
+
+    def frames_of_video() -> Iterator[np.ndarray]:
+        if plan.title:
+            card = title_card(session, size, seed)
+            for _ in range(plan.title):
+                yield card
+        image, shown, done = None, -1, 0
+        for f in plan.shown.tolist():
+            if f != shown:
+                if cancel():
+                    raise Cancelled
+                shown = f
+                raw = _render(session, f, size, camera, twice=done == 0 or f == last)
+                cap = caption(recs, f, title)
+                if f == last and session.scores:  # the metrics arrive with the result, not before
+                    cap = Caption(cap.title, cap.lines[:-1] + metrics_lines(recs, session.scores), 1.0)
+                image = annotate(raw, cap)
+                done += 1
+                if on_progress is not None:
+                    on_progress(done, plan.renders)
+            yield image
+
+    try:
+        write_video(path, frames_of_video(), plan.n_frames, fps, fmt)
+    finally:
+        session._set_quietly(p.gui_traces, traces)
+        session.show_frame(back_to)
+    return path

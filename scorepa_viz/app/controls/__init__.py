@@ -1,0 +1,1 @@
+"""The GUI of a session: its folders of controls (layout.py) and what each control does (callbacks.py)."""

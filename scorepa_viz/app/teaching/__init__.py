@@ -1,0 +1,1 @@
+"""Teaching aids: the ghost, the split update, colours (aids.py), forward noising (forward_noising.py)."""
