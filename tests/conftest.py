@@ -6,6 +6,7 @@ import pytest
 
 from browser_util import launch
 
+SLOW_FIXTURES = {"ran"}  # test_bad_inputs' module fixture runs every CLI case (about a minute)
 BROWSER_FIXTURES = {"browser", "recorded"}  # fixtures that start chromium (test_record's `recorded` records a video)
 ROOT_FIXTURES = {"disks", "small_disk", "full_disk"}
 ROOT_TESTS = ("test_an_unwritable_destination_is_refused_before_the_work", "test_record_onto_a_full_disk")
@@ -17,6 +18,8 @@ def pytest_collection_modifyitems(config, items):
         names = set(getattr(item, "fixturenames", ()))
         if names & BROWSER_FIXTURES:
             item.add_marker(pytest.mark.browser)
+        if names & SLOW_FIXTURES:
+            item.add_marker(pytest.mark.slow)
         if names & ROOT_FIXTURES or item.name.startswith(ROOT_TESTS):
             item.add_marker(pytest.mark.root)
 

@@ -6,6 +6,7 @@ The server runs in this process on 127.0.0.1, so the tests can look at the sessi
 
 from __future__ import annotations
 
+import pytest
 import io
 import time
 from pathlib import Path
@@ -46,6 +47,7 @@ def open_viewer(browser, viewer):
     return page
 
 
+@pytest.mark.slow
 def test_sample_in_the_browser_animates_and_typed_knobs_reach_the_server(browser, viewer, tmp_path):
     page = open_viewer(browser, viewer)
     try:
@@ -67,6 +69,7 @@ def test_sample_in_the_browser_animates_and_typed_knobs_reach_the_server(browser
         page.close()
 
 
+@pytest.mark.slow
 def test_each_tab_gets_its_own_session(browser, viewer):
     pages = [open_viewer(browser, viewer), open_viewer(browser, viewer)]
     try:
@@ -79,6 +82,7 @@ def test_each_tab_gets_its_own_session(browser, viewer):
             page.close()
 
 
+@pytest.mark.slow
 def test_wait_for_session_returns_once_the_link_is_applied_so_knobs_set_then_stay(browser, viewer):
     """The tab's Links thread reads the page's address and writes the state it opens with into the
     knobs; a session handed out before that could have a knob the caller sets overwritten."""

@@ -588,6 +588,7 @@ def _viewer_until_its_address(args: list[str], signum: int = signal.SIGINT, dela
 
 
 @pytest.mark.parametrize("signum, delay", [(signal.SIGINT, 0.0), (signal.SIGINT, 1.0), (signal.SIGTERM, 1.0)])
+@pytest.mark.slow
 def test_the_viewer_stops_on_a_signal_at_any_moment_with_one_line_and_130_or_143(signum, delay):
     # At once: the signal can land while the address is still being printed, before the wait.
     lines, err, status, took = _viewer_until_its_address(["--category", "chair", "--port", "0"], signum, delay)
@@ -597,6 +598,7 @@ def test_the_viewer_stops_on_a_signal_at_any_moment_with_one_line_and_130_or_143
     assert took < 30
 
 
+@pytest.mark.slow
 def test_a_tab_closed_mid_playback_leaves_the_terminal_quiet(browser):
     """The session's player may update the closed tab's GUI once more; viser would warn for that."""
     def close_a_tab_mid_playback(url: str) -> None:
@@ -613,6 +615,7 @@ def test_a_tab_closed_mid_playback_leaves_the_terminal_quiet(browser):
     assert err.strip().splitlines() == ["scorepa-viz: interrupted (SIGINT)"], err[-2000:]
 
 
+@pytest.mark.slow
 def test_a_remote_host_with_allow_remote_warns_who_can_reach_it_and_prints_the_real_address():
     from scorepa_viz.app.address import url_host
 
@@ -648,6 +651,7 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.slow
 def test_more_workers_than_cores_or_shapes_are_capped_and_said(tmp_path):
     out = tmp_path / "g.h5"
     r = cli("data", "generate", "--category", "chair", "--num", "2", "--workers", "10000", "--out", out, timeout=120)
@@ -659,6 +663,7 @@ def test_more_workers_than_cores_or_shapes_are_capped_and_said(tmp_path):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL])
+@pytest.mark.slow
 def test_no_generator_worker_outlives_its_command(tmp_path, signum):
     """However the command ends: SIGTERM runs the clean-up, SIGKILL runs nothing in the parent."""
     out = tmp_path / "g.h5"

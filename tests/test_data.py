@@ -22,6 +22,7 @@ def records():
     return {c: list(generate_records(c, 6, seed=3)) for c in CATEGORIES}
 
 
+@pytest.mark.slow
 def test_every_shape_reassembles_exactly_from_canonical_parts_and_poses():
     for category in CATEGORIES:
         for i, family in enumerate(families(category)):
@@ -37,6 +38,7 @@ def test_every_shape_reassembles_exactly_from_canonical_parts_and_poses():
                 assert np.allclose(placed, (w - centre) / extents, atol=1e-5), (category, family)
 
 
+@pytest.mark.slow
 def test_canonical_frames_are_centred_oriented_boxes_and_scale_is_unit(records):
     for recs in records.values():
         for rec in recs:
@@ -80,6 +82,7 @@ def test_equivalent_parts_are_identical_up_to_their_pose_or_mirror_images(record
     assert n_groups > 10 and n_identical > 10  # the generator really repeats parts
 
 
+@pytest.mark.slow
 def test_contact_flags_agree_with_a_brute_force_check(records):
     for recs in records.values():
         for rec in recs[:3]:

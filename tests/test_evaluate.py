@@ -32,6 +32,7 @@ def run_eval(d, *extra):
                           capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_table1_form_writes_every_number_and_the_settings(setup, tmp_path):
     out = tmp_path / "t1.json"
     r = run_eval(setup, "--bglobal-checkpoint", setup / "chair_bglobal.safetensors", "--json-out", out)
@@ -47,6 +48,7 @@ def test_table1_form_writes_every_number_and_the_settings(setup, tmp_path):
     assert "fpc-300" in r.stdout and "b-global" in r.stdout
 
 
+@pytest.mark.slow
 def test_table2_form_sweeps_the_samplers(setup, tmp_path):
     out = tmp_path / "t2.json"
     r = run_eval(setup, "--sampler-sweep", "--shapes", "1", "--json", out)  # --json: the short spelling
@@ -63,6 +65,7 @@ def test_wrong_category_checkpoint_is_a_clear_error(setup, tmp_path):
     assert r.returncode == 2 and "trained on 'lamp'" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_a_shape_with_more_parts_than_the_model_takes_is_a_clear_error(setup, tmp_path):
     small = ModelConfig(feat_len=16, pointnet_channels=(8,), encoder_points=32, instance_dim=2)
     save_checkpoint(tmp_path / "chair.safetensors", ScoreNet(small), {"category": "chair"})
@@ -72,6 +75,7 @@ def test_a_shape_with_more_parts_than_the_model_takes_is_a_clear_error(setup, tm
     assert r.returncode == 2 and "the model takes at most 2" in r.stderr and str(setup / "chair.h5") in r.stderr
 
 
+@pytest.mark.slow
 def test_protocol_both_prints_both_tables_and_tags_every_row(setup, tmp_path):
     out = tmp_path / "both.json"
     r = run_eval(setup, "--protocol", "both", "--methods", "fpc-300", "--shapes", "1", "--json", out,
@@ -89,6 +93,7 @@ def test_protocol_both_prints_both_tables_and_tags_every_row(setup, tmp_path):
     assert not any(isinstance(v, str) and v.startswith("/") for v in settings.values())
 
 
+@pytest.mark.slow
 def test_predictions_out_holds_every_sample_in_the_dataset_order_and_rescores_to_the_table(setup, tmp_path):
     import hashlib
 

@@ -26,6 +26,7 @@ def test_previous_phase_goes_to_this_stage_start_then_the_one_before():
     assert phase_start(PHASES, 0, -1) == 0
 
 
+@pytest.mark.slow
 def test_arrow_home_end_and_phase_keys_move_the_timeline_and_the_buttons_step(browser):
     viewer = start_viewer(tiny_resources(), host="127.0.0.1", port=0)
     try:

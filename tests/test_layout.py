@@ -86,6 +86,7 @@ def test_the_log_slider_covers_10_to_2000_and_lands_on_its_marks():
 
 
 # -- in the browser -----------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(browser, viewer):
     page = open_viewer(browser, viewer)
     try:
@@ -107,6 +108,7 @@ def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(br
         page.close()
 
 
+@pytest.mark.slow
 def test_n_on_its_log_slider_follows_the_n_box_both_ways(browser, viewer):
     page = open_viewer(browser, viewer)
     try:
@@ -123,6 +125,7 @@ def test_n_on_its_log_slider_follows_the_n_box_both_ways(browser, viewer):
         page.close()
 
 
+@pytest.mark.slow
 def test_paced_playback_reaches_the_end_and_reveals_the_metrics_in_the_browser(browser, viewer):
     page = open_viewer(browser, viewer)
     try:

@@ -66,6 +66,7 @@ def test_an_autostart_state_opens_the_shape_and_runs_it_on_a_server_session():
         server.stop()
 
 
+@pytest.mark.slow
 def test_a_link_opened_in_the_browser_starts_that_run_and_copy_link_gives_it_back(browser):
     start = LinkState(shape=1, samples=2, sampler={"final_corrector_steps": 2})  # as the CLI would pass
     viewer = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0, start=start)

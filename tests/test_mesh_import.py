@@ -152,6 +152,7 @@ def test_split_connected_parts_of_a_nameless_mesh_are_labelled_part(tmp_path):
     assert rec.labels == ["part"] * 7
 
 
+@pytest.mark.slow
 def test_the_cli_writes_one_shape_per_file_that_shape_file_opens(tmp_path):
     scene = chair_scene()
     glb, _ = export(scene, tmp_path, "glb")

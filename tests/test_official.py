@@ -256,6 +256,7 @@ def test_every_bad_file_raises_an_import_error_naming_the_problem(tmp_path):
 
 @pytest.mark.parametrize("case", ["missing key", "unexpected key", "shape mismatch", "a tensor", "a list",
                                   "a custom class"])
+@pytest.mark.slow
 def test_cli_import_of_a_bad_file_exits_2_with_one_line(tmp_path, case):
     path, named = _bad_files(tmp_path)[case]
     out = tmp_path / "out.safetensors"
@@ -282,6 +283,7 @@ def test_export_then_import_gives_identical_tensors(tmp_path):
         assert torch.equal(again.state_dict()[k], v), k
 
 
+@pytest.mark.slow
 def test_cli_round_trip_through_our_checkpoint(tmp_path):
     sd = official_state_dict(feat_len=32, seed=12)
     src = save(sd, tmp_path / "chair.pth")

@@ -87,6 +87,7 @@ def test_video_frames_follow_the_pace_and_refuse_fewer_than_two():
 
 
 # -- playback in the session -----------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_finished_run_plays_back_by_itself_for_the_chosen_length(session):
     p = session.panels
     assert p.gui_autoplay.value and p.gui_speed.value == 10.0 and "(s)" in p.gui_speed.label
@@ -143,6 +144,7 @@ def hold_the_playback_start(session, monkeypatch) -> tuple:
     return in_window, go
 
 
+@pytest.mark.slow
 def test_a_run_whose_player_starts_late_still_plays_to_the_end(session, monkeypatch):
     """The race of issue 23 driven on purpose: a run that finishes at once, its player held back."""
     in_window, go = hold_the_playback_start(session, monkeypatch)

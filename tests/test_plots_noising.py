@@ -154,6 +154,7 @@ def test_before_the_end_the_scd_curve_stops_at_the_cursor_and_at_the_end_it_is_w
     assert "QDS" in p.gui_metrics.content
 
 
+@pytest.mark.slow
 def test_the_plot_cursor_follows_playback(run):
     run.panels.gui_speed.value = 1.0
     run.panels.gui_loop.value = False
@@ -248,6 +249,7 @@ def test_the_example_notebook_is_small_valid_nbformat_without_outputs():
 
 
 # -- in chromium -----------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_the_one_file_replay_plays_from_file_url_with_no_network(run, browser, tmp_path):
     folder = export_replay(run, tmp_path / "replay", every=4, fps=10)
     page = browser.new_page()
@@ -268,6 +270,7 @@ def test_the_one_file_replay_plays_from_file_url_with_no_network(run, browser, t
         page.close()
 
 
+@pytest.mark.slow
 def test_plot_cursor_and_forward_noising_in_the_browser(browser, tmp_path):
     """The charts with their cursor and bands, and the forward-noising row, as a user sees them.
 

@@ -154,6 +154,7 @@ def moving_parts(n: int, size: tuple[int, int]) -> list[np.ndarray]:
     return frames
 
 
+@pytest.mark.slow
 def test_a_ten_second_gif_at_960x540_stays_under_five_megabytes(tmp_path):
     frames = moving_parts(100, (960, 540))  # 10 s at the GIF default of 10 fps
     out = write_video(tmp_path / "clip.gif", iter(frames), len(frames), fps=10)
@@ -218,6 +219,7 @@ def cli(*args, **kw):
                           text=True, timeout=120, **kw)
 
 
+@pytest.mark.slow
 def test_record_onto_a_full_disk_is_refused_before_the_work(tmp_path):
     with tmpfs(tmp_path / "full", "64k") as d:
         t0 = time.monotonic()
@@ -228,6 +230,7 @@ def test_record_onto_a_full_disk_is_refused_before_the_work(tmp_path):
         assert list(d.iterdir()) == [] and time.monotonic() - t0 < 30
 
 
+@pytest.mark.slow
 def test_ctrl_c_mid_record_exits_130_in_one_line_and_keeps_the_old_video(tmp_path):
     out = tmp_path / "chair.mp4"
     write_video(out, iter(moving_parts(5, (64, 48))), 5, fps=10)
@@ -292,6 +295,7 @@ def test_export_replay_button_writes_a_self_contained_folder(tmp_path, monkeypat
 
 
 # -- the recorded video -------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_recorded_mp4_has_the_asked_size_and_duration(recorded):
     frames = read_video(recorded["video"])
     assert len(frames) == round(DURATION * FPS)
@@ -322,6 +326,7 @@ def test_noise_mid_run_and_assembled_frames_all_differ(recorded):
 
 
 # -- the replay ---------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_exported_replay_plays_in_chromium_without_python_behind_it(recorded, browser):
     folder = recorded["replay"]
     assert (folder / "index.html").stat().st_size > 100_000  # viser's whole client, not a stub
@@ -339,6 +344,7 @@ def test_exported_replay_plays_in_chromium_without_python_behind_it(recorded, br
         httpd.shutdown()
 
 
+@pytest.mark.slow
 def test_record_button_in_the_viewer_saves_and_downloads_a_video(browser, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     viewer = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)

@@ -43,6 +43,7 @@ def panels_of(img: np.ndarray, n: int, width: int) -> list[np.ndarray]:
     return [img[:-LABEL_H, i * width:(i + 1) * width].astype(np.float32) for i in range(n)]
 
 
+@pytest.mark.slow
 def test_the_filmstrip_command_writes_a_real_png_whose_panels_differ(tmp_path):
     out = tmp_path / "strip.png"
     res = tiny_resources(assembling=True)
@@ -57,6 +58,7 @@ def test_the_filmstrip_command_writes_a_real_png_whose_panels_differ(tmp_path):
     assert img[-LABEL_H:].min() < 100, "no label under the panels"
 
 
+@pytest.mark.slow
 def test_snapshot_and_filmstrip_buttons_of_a_tab_make_images(browser):
     viewer = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
     try:

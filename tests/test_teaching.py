@@ -266,6 +266,7 @@ def test_semantic_colours_follow_the_labels_and_say_so_when_the_data_has_none(as
 
 
 # -- in chromium ----------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_each_aid_changes_what_the_browser_draws(browser):
     viewer = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0)
     page = browser.new_page()

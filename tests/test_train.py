@@ -32,6 +32,7 @@ def cli(*args, module=("-m", "scorepa_viz")):
     return subprocess.run([sys.executable, *module, *map(str, args)], capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_training_logs_and_exports_a_loadable_checkpoint(train_file, tmp_path):
     out = tmp_path / "run"
     r = cli("train", "--category", "chair", "--data", train_file, "--out", out, "--steps", "4", *TINY)
@@ -45,6 +46,7 @@ def test_training_logs_and_exports_a_loadable_checkpoint(train_file, tmp_path):
     assert meta["data"]["shapes"] == 12 and set(meta["validation"]) == {"scd", "pa", "ca"}
 
 
+@pytest.mark.slow
 def test_resume_continues_exactly_where_a_paused_run_stopped(train_file, tmp_path):
     straight, paused = tmp_path / "a", tmp_path / "b"
     assert cli("train", "--data", train_file, "--out", straight, "--steps", "6", *TINY).returncode == 0
@@ -61,6 +63,7 @@ def test_resume_continues_exactly_where_a_paused_run_stopped(train_file, tmp_pat
     assert steps == [1, 2, 3, 4, 5, 6]
 
 
+@pytest.mark.slow
 def test_bglobal_trains_and_exports(train_file, tmp_path):
     out = tmp_path / "bg"
     r = cli("train", "--model", "bglobal", "--data", train_file, "--out", out, "--steps", "3", *TINY)
@@ -71,6 +74,7 @@ def test_bglobal_trains_and_exports(train_file, tmp_path):
     assert torch.allclose(batch_pred[..., 3:].norm(dim=-1), torch.ones(1, 3), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_torchrun_data_parallel_with_two_cpu_processes(train_file, tmp_path):
     out = tmp_path / "ddp"
     r = cli("--standalone", "--nproc_per_node", "2", "-m", "scorepa_viz", "train", "--data", train_file,
@@ -130,6 +134,7 @@ def test_checkpoint_without_its_config_is_rejected(tmp_path):
         load_checkpoint(tmp_path / "c.safetensors")
 
 
+@pytest.mark.slow
 def test_a_second_run_without_resume_or_overwrite_is_refused_and_the_first_is_kept(train_file, tmp_path):
     out = tmp_path / "run"
     assert cli("train", "--data", train_file, "--out", out, "--steps", "2", *TINY).returncode == 0
@@ -157,6 +162,7 @@ def _overwrite_until_logged(args, out, timeout=120.0):
     return p
 
 
+@pytest.mark.slow
 def test_overwrite_keeps_the_earlier_run_aside_until_the_new_one_has_saved(train_file, tmp_path):
     out = tmp_path / "run"
     assert cli("train", "--data", train_file, "--out", out, "--steps", "2", *TINY).returncode == 0
@@ -178,6 +184,7 @@ def test_overwrite_keeps_the_earlier_run_aside_until_the_new_one_has_saved(train
     assert [json.loads(l)["step"] for l in (out / "log.jsonl").read_text().splitlines()] == [1, 2, 3]
 
 
+@pytest.mark.slow
 def test_an_earlier_run_set_aside_by_a_killed_overwrite_is_refused_then_resumed(train_file, tmp_path):
     out = tmp_path / "run"
     assert cli("train", "--data", train_file, "--out", out, "--steps", "4", "--stop-at", "2", *TINY).returncode == 0
@@ -195,6 +202,7 @@ def test_an_earlier_run_set_aside_by_a_killed_overwrite_is_refused_then_resumed(
     assert [json.loads(l)["step"] for l in (out / "log.jsonl").read_text().splitlines()] == [1, 2, 3, 4]
 
 
+@pytest.mark.slow
 def test_resume_cuts_the_log_back_to_the_resumed_step(train_file, tmp_path):
     out = tmp_path / "run"
     r = cli("train", "--data", train_file, "--out", out, "--steps", "6", "--stop-at", "3", *TINY)
@@ -216,6 +224,7 @@ def test_bad_training_numbers_are_one_line_errors(train_file, tmp_path, flag, va
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_resuming_from_a_corrupt_state_is_a_one_line_error(train_file, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
@@ -224,6 +233,7 @@ def test_resuming_from_a_corrupt_state_is_a_one_line_error(train_file, tmp_path)
     assert r.returncode == 2 and "can't resume" in r.stderr and "Traceback" not in r.stderr, r.stderr[-1500:]
 
 
+@pytest.mark.slow
 def test_init_starts_from_a_checkpoints_weights(train_file, tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
     assert cli("train", "--data", train_file, "--out", first, "--steps", "3", *TINY).returncode == 0
@@ -241,6 +251,7 @@ def test_init_starts_from_a_checkpoints_weights(train_file, tmp_path):
     assert any(not torch.allclose(a[k], c[k], atol=1e-6) for k in params)
 
 
+@pytest.mark.slow
 def test_init_from_another_categorys_checkpoint_is_refused(train_file, tmp_path):
     first = tmp_path / "a"
     assert cli("train", "--data", train_file, "--out", first, "--steps", "1", *TINY).returncode == 0
