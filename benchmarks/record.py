@@ -109,7 +109,7 @@ def probe(session, size: tuple[int, int], n: int) -> dict[str, float]:
     still = (time.perf_counter() - t0) / n
     t0 = time.perf_counter()
     for i in range(n):
-        session.render_frame(last - 1 - i % 20, H, W, cam)
+        video.render_frame(session, last - 1 - i % 20, H, W, cam)
     moving = (time.perf_counter() - t0) / n
     return {"render_unchanged_ms": 1000 * still, "render_after_update_ms": 1000 * moving}
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 
+import pytest
+
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import start_viewer
 from scorepa_viz.app.keys import phase_start

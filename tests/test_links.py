@@ -81,7 +81,7 @@ def test_a_link_opened_in_the_browser_starts_that_run_and_copy_link_gives_it_bac
 
         links = viewer.links[session.target.client_id]
         assert links.page_url.startswith(viewer.url)
-        session._set_quietly(session.panels.gui_seed, 11)
+        session.set_quietly(session.panels.gui_seed, 11)
         links.refresh()
         browser.grant_permissions(["clipboard-read", "clipboard-write"], origin=viewer.url)
         page.get_by_text("Link", exact=True).click()  # open the folder

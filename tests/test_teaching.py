@@ -19,8 +19,8 @@ import viser
 
 from browser_util import TIMEOUT_MS, settled_pixels, wait_for_pixels
 from scorepa_viz.app import Resources, Session, start_viewer
-from scorepa_viz.app.teaching.aids import (COLOUR_OPTIONS, MISPLACED_RGB, NO_LABELS, PLACED_RGB, TERM_RGB, label_colors,
-                                      placed_parts, split_terms, step_frames, tweedie_pose6)
+from scorepa_viz.app.teaching.aids import COLOUR_OPTIONS, MISPLACED_RGB, NO_LABELS, PLACED_RGB, TERM_RGB
+from scorepa_viz.app.teaching.terms import label_colors, placed_parts, split_terms, step_frames, tweedie_pose6
 from scorepa_viz.geometry import pose6_to_pose7, pose7_to_pose6
 from scorepa_viz.metrics import PA_THRESHOLD, correct_parts
 from scorepa_viz.samplers import SamplerConfig, initial_state, sample_steps

@@ -158,10 +158,10 @@ def apply_state(session, state: LinkState) -> None:
     if state.autostart:
         session.sample(config=config, k=state.samples, seed=state.seed, compare=state.compare)
         return
-    p.show_config(config, session._set_quietly)
+    p.show_config(config, session.set_quietly)
     for handle, value in ((p.gui_k, state.samples), (p.gui_seed, state.seed), (p.gui_compare, state.compare)):
         if value is not None:
-            session._set_quietly(handle, value)
+            session.set_quietly(handle, value)
 
 
 class Links:

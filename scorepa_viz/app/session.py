@@ -44,13 +44,13 @@ from ..samplers import SamplerConfig
 from .charts import Charts
 from .controls.callbacks import wire_controls
 from .teaching.forward_noising import ForwardNoising
-from .pacing import HOLD_S, paced_frames
 from .controls.layout import KNOBS, SEED_MAX, Panels
 from .trace import Cancelled, RunTrace, RunScores, curve_frames
 from .resources import PreparedShape, Resources, prepare_shape
 from .runs import Job, Run, RunResult, score_run
 from .scene.stage import Stage
 from .teaching.aids import Teaching
+from .playback import play_timeline
 from .threads import Background
 from .workarounds import drop_spent_removals, limit_malloc_arenas, return_freed_memory
 
@@ -66,7 +66,7 @@ class Session:
         self.res = res
         self.sde = res.model.sde
         self._control = threading.Lock()
-        self._draw = threading.RLock()
+        self.drawing = threading.RLock()
         self._starting = threading.Lock()
         self._quiet = threading.local()
         self._worker = Background("sample", self, join_s=10.0, must_stop=True)
@@ -136,7 +136,7 @@ class Session:
             except Exception as e:  # a corrupt shape must not kill the session
                 self.notify("Can't load shape", f"shape {index}: {e}", error=True)
                 return
-            with self._draw, self.target.atomic():
+            with self.drawing, self.target.atomic():
                 self.shape = shape
                 self.recordings, self.scores = [], []
                 self.stage.show_shape(shape)
@@ -144,7 +144,7 @@ class Session:
                 self.charts.reset()
                 self.noising.refresh()
                 p = self.panels
-                self._set_quietly(p.gui_shape, index)
+                self.set_quietly(p.gui_shape, index)
                 p.gui_timeline.disabled = p.gui_play.disabled = True
                 labels = ", ".join(dict.fromkeys(shape.record.labels)) if shape.record.labels else ""
                 p.gui_shape_info.content = (f"`{shape.record.shape_id}` · {shape.num_parts} parts"
@@ -174,10 +174,10 @@ class Session:
                 self.notify("Invalid sampler settings", str(e), error=True)
                 return
         else:
-            p.show_config(config, self._set_quietly)
+            p.show_config(config, self.set_quietly)
         for handle, value in ((p.gui_k, k), (p.gui_seed, seed), (p.gui_compare, compare)):
             if value is not None:
-                self._set_quietly(handle, value)
+                self.set_quietly(handle, value)
         if p.gui_compare.value:
             lanes = (("PC", replace(config, sampler="pc")), ("FPC", replace(config, sampler="fpc")))
         else:
@@ -187,7 +187,7 @@ class Session:
             if self.shape is None or self.closed:
                 return
             job = Job(self.shape, int(p.gui_k.value), int(p.gui_seed.value), lanes)
-            with self._draw:
+            with self.drawing:
                 self.stage.ensure_lanes(job.k, tuple(name for name, _ in lanes))
             self.state = "sampling"
             self._worker.start(self._run, job)
@@ -203,7 +203,7 @@ class Session:
 
     def show_frame(self, frame: int) -> None:
         """Draw every row at recorded frame `frame` (clamped per row) as one atomic update."""
-        with self._draw:
+        with self.drawing:
             recs = self.recordings
             if not recs or not self.stage.lanes or self.closed:
                 return
@@ -214,7 +214,7 @@ class Session:
                 self.teaching.draw(recs, frame)
                 total = max(r.x.shape[0] for r in recs) - 1
                 p.gui_progress.value = 100.0 * frame / max(total, 1)
-                self._set_quietly(p.gui_timeline, frame)
+                self.set_quietly(p.gui_timeline, frame)
                 self._reveal(bool(self.scores) and frame >= self.frames - 1)
                 self.charts.follow(recs, self.scores, frame)
             self.frame = frame
@@ -242,7 +242,7 @@ class Session:
 
     def refresh_layout(self) -> None:
         """Apply the reference / B-Global visibility choices; move the ground and camera to fit."""
-        with self._draw:
+        with self.drawing:
             self.stage.apply_visibility()
             self.stage.place_ground()
         self.stage.frame_camera()
@@ -251,7 +251,7 @@ class Session:
         """Recreate every drawn assembly (meshes <-> point clouds), stopping any run first, and redraw the frame."""
         with self._control:
             self._stop_threads()
-            with self._draw:
+            with self.drawing:
                 self.stage.build_refs()
                 if self.recordings:
                     self.stage.ensure_lanes(len(self.stage.lanes[0]), tuple(r.name for r in self.recordings))
@@ -259,7 +259,7 @@ class Session:
         self.show_frame(self.frame)
 
     def resize_traces(self, trace_len: int) -> None:
-        with self._draw:
+        with self.drawing:
             self.stage.resize_traces(trace_len)
         self.show_frame(self.frame)
 
@@ -279,7 +279,7 @@ class Session:
         self.show_frame(frame)
         self.panels.gui_play.label = "Pause"
         self.panels.gui_play.icon = viser.Icon.PLAYER_PAUSE
-        self._player.start(self._play)
+        self._player.start(play_timeline, self)
 
     # -- tasks over a finished run (capture/record_panel.py) ---------------------------------------------------
     def run_task(self, fn, name: str = "record") -> bool:
@@ -295,22 +295,6 @@ class Session:
             self._task.start(fn, kind=name)
             return True
 
-    def render_frame(self, frame: int, height: int, width: int, camera: tuple | None = None,
-                     timeout: float = 30.0) -> np.ndarray:
-        """Show recorded `frame` and return this tab's render of exactly it: (height, width, 3) uint8 RGB.
-
-        camera: (wxyz, position, fov radians) to render from, else the tab's current view. The drawing
-        lock is held from drawing to the returned pixels, so scrubbing or replay cannot move the scene
-        in between; the render request follows the frame's atomic batch on the same socket, and
-        viser's client applies a batch before rendering.
-        """
-        if not isinstance(self.target, viser.ClientHandle):
-            raise RuntimeError("rendering needs a browser tab: this session is not a client's")
-        pose = {} if camera is None else dict(wxyz=camera[0], position=camera[1], fov=camera[2])
-        with self._draw:
-            self.show_frame(frame)
-            return self.target.get_render(height, width, timeout=timeout, **pose)
-
     def adopt_run(self, other: "Session") -> None:
         """Show `other`'s run here: its shape, display settings, recordings and scores (to export a replay)."""
         with self._control:
@@ -318,11 +302,11 @@ class Session:
             p, q = self.panels, other.panels
             for name in ("gui_reference", "gui_draw_as", "gui_bglobal", "gui_poses", "gui_traces",
                          "gui_trace_len", "gui_arrows", "gui_arrow_scale", "gui_k"):
-                self._set_quietly(getattr(p, name), getattr(q, name).value)
+                self.set_quietly(getattr(p, name), getattr(q, name).value)
             recs, scores = list(other.recordings), list(other.scores)
             if other.shape is None or not recs:
                 raise ValueError("nothing to show: the other session has no recorded run")
-            with self._draw, self.target.atomic():
+            with self.drawing, self.target.atomic():
                 self.shape = other.shape
                 self.stage.show_shape(self.shape)
                 self.teaching.show_shape(self.shape)
@@ -353,7 +337,7 @@ class Session:
             self._stop_threads()
         if isinstance(self.target, viser.ViserServer):
             self.target.gui.reset()
-            with self._draw:
+            with self.drawing:
                 self.stage.remove()
 
     # -- the sampling thread ---------------------------------------------------------------------
@@ -370,7 +354,7 @@ class Session:
 
     def _sample_loop(self, job: Job, cancel: threading.Event) -> None:
         run = Run(job, self.res.model)
-        with self._draw:
+        with self.drawing:
             self.recordings, self.scores = run.recordings, []
             self._reveal(False)
             self._prepare_timeline(running=True)
@@ -406,7 +390,7 @@ class Session:
             self.state = "stopped"
             self._set_status("stopped while computing metrics")
             return
-        with self._draw:
+        with self.drawing:
             self.scores = scores
             self.revealed = False
             # With autoplay the playback reveals them at its end; without, the run stands at its end now.
@@ -420,7 +404,7 @@ class Session:
         if isinstance(self.target, viser.ViserServer):
             drop_spent_removals(self.target)
         return_freed_memory()
-        with self._draw:
+        with self.drawing:
             if self.closed:
                 return
             self._prepare_timeline(running=False)
@@ -451,33 +435,6 @@ class Session:
     def _set_status(self, text: str) -> None:
         self.panels.gui_status.content = f"**Status:** {text}"
 
-    # -- replay ----------------------------------------------------------------------------------
-    def _play(self, cancel: threading.Event) -> None:
-        """Advance the timeline in real time: the whole run takes the Playback length, paced as chosen."""
-        p = self.panels
-        rec = max(self.recordings, key=lambda r: r.n_frames)
-        sigma, phase, n = rec.sigma[: rec.n_frames], rec.phase[: rec.n_frames], self.frames
-        grid = np.linspace(0.0, 1.0, 1001)
-        interval = 1.0 / max(self.res.max_fps, 1e-3)
-        # Start where the timeline stands: the first playback position that shows this frame or a later one.
-        pace = p.gui_pace.value
-        position = float(grid[min(np.searchsorted(paced_frames(sigma, phase, grid, pace), self.frame), 1000)])
-        last = time.perf_counter()
-        while not cancel.wait(interval):
-            now = time.perf_counter()
-            position += (now - last) / max(float(p.gui_speed.value), 1e-3)
-            last = now
-            if position >= 1.0:
-                self.show_frame(n - 1)
-                if cancel.wait(HOLD_S) or not p.gui_loop.value:
-                    break
-                position, last, pace = 0.0, time.perf_counter(), p.gui_pace.value
-            frame = int(paced_frames(sigma, phase, np.array([position]), pace)[0])
-            if frame != self.frame:
-                self.show_frame(frame)
-        p.gui_play.label = "Play"
-        p.gui_play.icon = viser.Icon.PLAYER_PLAY
-
     # -- thread control (callers hold _control) ---------------------------------------------------
     def _stop_threads(self) -> None:
         # The sampling thread first: once it has been joined, it can start no playback (see "Autoplay").
@@ -486,7 +443,7 @@ class Session:
         self._player.stop()
 
     # -- for the controls (controls/callbacks.py) ------------------------------------------------------------
-    def _set_quietly(self, handle: viser.GuiInputHandle, value) -> None:
+    def set_quietly(self, handle: viser.GuiInputHandle, value) -> None:
         """Assign a GUI value without running this session's callbacks for it."""
         self._quiet.on = True
         try:
@@ -503,7 +460,7 @@ class Session:
         knob = KNOBS[key]
         value, changed = knob.clamp(handle.value)
         if changed:
-            self._set_quietly(handle, value)
+            self.set_quietly(handle, value)
             lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
             self.notify(f"{knob.label} out of range", f"{knob.label} must be in [{lo}, {hi}]; using {value}.")
         return value

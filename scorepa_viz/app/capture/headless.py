@@ -91,6 +91,40 @@ def record(out: str | os.PathLike | None = None, *, category: str = "chair", sha
         raise ValueError("nothing to write: pass --out FILE (.mp4 / .gif) and/or --replay-out DIR")
     if not 1 <= samples <= MAX_SAMPLES:
         raise ValueError(f"--samples must be in [1, {MAX_SAMPLES}], got {samples}")
+    out, fmt, fps = _check_video(out, gif, fps, every, frames, duration, render_fps, size, chromium)
+    if replay_out is not None:
+        check_output_path(Path(replay_out) / "index.html")
+    if resources is None:
+        resources = load_resources(category, checkpoint, data, samples=samples)
+    if not 0 <= shape < len(resources.shapes):
+        raise ValueError(f"--shape must be in [0, {len(resources.shapes) - 1}], got {shape}")
+    run = dict(config=config or resources.initial_config(), shape=shape, k=samples, seed=seed, compare=compare)
+    replay_every = every if every is not None else 2
+    if out is None:  # a replay needs no browser: a session on a client-less server of its own
+        return {"replay": _replay_only(resources, run, replay_out, replay_every, fps, progress)}
+    viewer = start_viewer(resources, host="127.0.0.1", port=0)
+    try:
+        with _quiet_teardown(sync_playwright()) as pw, tempfile.TemporaryDirectory(prefix="scorepa-chromium-") as profile:
+            ctx = launch_chromium(pw, profile, size, chromium)
+            with _quiet_teardown(_Closing(ctx)):
+                session = _open_tab(ctx, viewer)
+                _sample(session, run, progress)
+                _frame_for_video(session, size)
+                written = {"video": _capture(session, out, fps, size, fmt, progress, every=every, frames=frames,
+                                             duration=duration, render_fps=render_fps, seed=seed)}
+                if replay_out is not None:
+                    written["replay"] = _export(session, replay_out, replay_every, fps, progress)
+        return written
+    finally:
+        viewer.stop()
+
+
+def _check_video(out, gif, fps, every, frames, duration, render_fps, size, chromium) -> tuple[Path | None, str | None, float]:
+    """(the video's path with its extension, its format, its fps) once every video setting has been checked.
+
+    Raises ValueError (one line) before any work: conflicting lengths, a bad size or fps, a GIF over its
+    frame budget, an unwritable `out`, a missing chromium. Without `out`, only the shared settings.
+    """
     if sum(v is not None for v in (every, frames, duration)) > 1:
         raise ValueError("give one of --every, --frames and --duration")
     if every is not None:
@@ -100,73 +134,61 @@ def record(out: str | os.PathLike | None = None, *, category: str = "chair", sha
     W, H = size
     if W < 16 or H < 16 or W % 2 or H % 2:
         raise ValueError(f"--size must be even and at least 16x16, got {W}x{H}")
-    fmt = None
-    if out is not None:
-        out = Path(out)
-        fmt = video_format(out, gif)
-        if fmt == "gif" and out.suffix.lower() == ".mp4":
-            raise ValueError(f"--gif writes a GIF, but --out is {out.name}: name it .gif")
-        if not out.suffix:
-            out = out.with_suffix(f".{fmt}")
-        fps = fps if fps is not None else (GIF_FPS if fmt == "gif" else 30.0)
-        VideoWriter(out, fps, fmt)  # validates fps (creates nothing)
-        # Validates frames / duration (and the GIF frame budget) on a stand-in run of typical length.
-        stand_in = np.geomspace(25.0, 0.01, 550)
-        plan = plan_video(stand_in, ["predictor"] * 550, fps, frames=frames, duration=duration, every=every,
-                          render_fps=render_fps)
-        if fmt == "gif" and every is None and plan.n_frames > GIF_MAX_FRAMES:
-            raise ValueError(f"a GIF takes at most {GIF_MAX_FRAMES} frames, this one needs {plan.n_frames}: "
-                             f"lower --fps or --duration, or write an mp4")
-        check_output_path(out)
-        check_chromium(chromium)
-    fps = fps if fps is not None else 30.0
-    if replay_out is not None:
-        check_output_path(Path(replay_out) / "index.html")
-    if resources is None:
-        resources = load_resources(category, checkpoint, data, samples=samples)
-    if not 0 <= shape < len(resources.shapes):
-        raise ValueError(f"--shape must be in [0, {len(resources.shapes) - 1}], got {shape}")
-    run = dict(config=config or resources.initial_config(), shape=shape, k=samples, seed=seed, compare=compare)
-    replay_every = every if every is not None else 2
+    if out is None:
+        return None, None, fps if fps is not None else 30.0
+    out = Path(out)
+    fmt = video_format(out, gif)
+    if fmt == "gif" and out.suffix.lower() == ".mp4":
+        raise ValueError(f"--gif writes a GIF, but --out is {out.name}: name it .gif")
+    if not out.suffix:
+        out = out.with_suffix(f".{fmt}")
+    fps = fps if fps is not None else (GIF_FPS if fmt == "gif" else 30.0)
+    VideoWriter(out, fps, fmt)  # validates fps (creates nothing)
+    # Validates frames / duration (and the GIF frame budget) on a stand-in run of typical length.
+    stand_in = np.geomspace(25.0, 0.01, 550)
+    plan = plan_video(stand_in, ["predictor"] * 550, fps, frames=frames, duration=duration, every=every,
+                      render_fps=render_fps)
+    if fmt == "gif" and every is None and plan.n_frames > GIF_MAX_FRAMES:
+        raise ValueError(f"a GIF takes at most {GIF_MAX_FRAMES} frames, this one needs {plan.n_frames}: "
+                         f"lower --fps or --duration, or write an mp4")
+    check_output_path(out)
+    check_chromium(chromium)
+    return out, fmt, fps
 
-    written: dict[str, Path] = {}
-    if out is None:  # a replay needs no browser: a session on a client-less server of its own
-        server = private_server()
-        session = None
-        try:
-            session = Session(server, resources)
-            _sample(session, run, progress)
-            written["replay"] = _export(session, replay_out, replay_every, fps, progress)
-        finally:
-            if session is not None:
-                session.close()
-            server.stop()
-        return written
 
-    viewer = start_viewer(resources, host="127.0.0.1", port=0)
+def _replay_only(resources: Resources, run: dict, replay_out, every: int, fps: float, progress: bool) -> Path:
+    """Sample on a client-less server of its own and export the replay (no browser)."""
+    server = private_server()
+    session = None
     try:
-        with _quiet_teardown(sync_playwright()) as pw, tempfile.TemporaryDirectory(prefix="scorepa-chromium-") as profile:
-            ctx = launch_chromium(pw, profile, (W, H), chromium)
-            with _quiet_teardown(_Closing(ctx)):
-                page = ctx.pages[0] if ctx.pages else ctx.new_page()
-                # fixedDpr=1: viser's client otherwise lowers its pixel ratio on a slow (software) GPU,
-                # and the frames come out upscaled from 75 % of the size.
-                page.goto(f"{viewer.url}/?fixedDpr=1")
-                session = viewer.wait_for_session(CONNECT_TIMEOUT_S)
-                # The parts neither cast nor receive shadows, so the lights' shadow maps are work for nothing.
-                session.target.scene.configure_default_lights(True, cast_shadow=False)
-                _sample(session, run, progress)
-                cam = session.target.camera
-                position, look_at = video_framing(session, W / H, float(cam.fov))
-                cam.position, cam.look_at = position, look_at  # position first: it drags look_at along
-                settle_camera(session.target)
-                written["video"] = _capture(session, out, fps, (W, H), fmt, progress, every=every, frames=frames,
-                                            duration=duration, render_fps=render_fps, seed=seed)
-                if replay_out is not None:
-                    written["replay"] = _export(session, replay_out, replay_every, fps, progress)
-        return written
+        session = Session(server, resources)
+        _sample(session, run, progress)
+        return _export(session, replay_out, every, fps, progress)
     finally:
-        viewer.stop()
+        if session is not None:
+            session.close()
+        server.stop()
+
+
+def _open_tab(ctx, viewer) -> Session:
+    """The session of a new tab of `ctx` on `viewer`, its lights set for speed."""
+    page = ctx.pages[0] if ctx.pages else ctx.new_page()
+    # fixedDpr=1: viser's client otherwise lowers its pixel ratio on a slow (software) GPU,
+    # and the frames come out upscaled from 75 % of the size.
+    page.goto(f"{viewer.url}/?fixedDpr=1")
+    session = viewer.wait_for_session(CONNECT_TIMEOUT_S)
+    # The parts neither cast nor receive shadows, so the lights' shadow maps are work for nothing.
+    session.target.scene.configure_default_lights(True, cast_shadow=False)
+    return session
+
+
+def _frame_for_video(session: Session, size: tuple[int, int]) -> None:
+    """Point the tab's camera at the whole layout for a video of `size`, and wait until it has settled."""
+    W, H = size
+    cam = session.target.camera
+    position, look_at = video_framing(session, W / H, float(cam.fov))
+    cam.position, cam.look_at = position, look_at  # position first: it drags look_at along
+    settle_camera(session.target)
 
 
 class _Closing:

@@ -134,6 +134,21 @@ def export_replay(session: Session, out_dir: str | os.PathLike, every: int = 1, 
     return write_replay_dir(data, out_dir, title, n, fps)
 
 
+def _copy_view(session: Session, player: Session, server: viser.ViserServer) -> None:
+    """What `session` shows beyond its run, onto the replay's `player`: forward noising and the camera."""
+    if session.noising.gui_show.value:  # the forward-noising row, with the same noise and σ
+        player.noising.seed = session.noising.seed
+        player.noising.gui_log_sigma.value = session.noising.gui_log_sigma.value
+        player.noising.gui_show.value = True
+    if isinstance(session.target, viser.ClientHandle):  # the view the user (or the video) has
+        cam = session.target.camera
+        position, look_at = cam.position, cam.look_at
+    else:
+        position, look_at = video_framing(session, 16 / 9, math.radians(75.0))
+    server.initial_camera.position = position
+    server.initial_camera.look_at = look_at
+
+
 def record_replay(session: Session, every: int = 1, fps: float = 30.0, hold_s: float = 1.5,
                   cancel: Callable[[], bool] = lambda: False,
                   on_progress: Callable[[int, int], None] | None = None) -> tuple[bytes, str, int]:
@@ -160,17 +175,7 @@ def record_replay(session: Session, every: int = 1, fps: float = 30.0, hold_s: f
     try:
         player = Session(server, one)
         player.adopt_run(session)
-        if session.noising.gui_show.value:  # the forward-noising row, with the same noise and σ
-            player.noising.seed = session.noising.seed
-            player.noising.gui_log_sigma.value = session.noising.gui_log_sigma.value
-            player.noising.gui_show.value = True
-        if isinstance(session.target, viser.ClientHandle):  # the view the user (or the video) has
-            cam = session.target.camera
-            position, look_at = cam.position, cam.look_at
-        else:
-            position, look_at = video_framing(session, 16 / 9, math.radians(75.0))
-        server.initial_camera.position = position
-        server.initial_camera.look_at = look_at
+        _copy_view(session, player, server)
         origins = session.stage.layout().samples  # (lanes, K, 3)
         above = (float(origins[..., 0].mean()), session.shape.label_y + 0.8, float(origins[..., 2].min()))  # over the samples
         label = server.scene.add_label("/replay/caption", "", position=above, anchor="bottom-center",

@@ -2,7 +2,7 @@
 
 The filmstrip shows one sample (row 0, sample 0 unless asked) at the recorded updates whose σ(t) is
 nearest each requested level (nearest on a log scale: σ spans four decades), rendered by the browser
-tab exactly as the viewer draws it (`Session.render_frame`, the same path as a video frame), from a
+tab exactly as the viewer draws it (`capture.video.render_frame`, the same path as a video frame), from a
 camera framed on that sample, one panel per level, each labelled with σ under it.
 
 From the viewer: the Stills folder (`Stills`, attached by the viewer to each tab). Headless:
@@ -26,6 +26,7 @@ from PIL import Image, ImageDraw
 from ..trace import Cancelled
 from ..session import Session
 from .captions import _font, run_stem
+from .video import render_frame
 
 DEFAULT_SIGMAS = (5.0, 1.0, 0.3, 0.1, 0.03)
 PANEL = (360, 360)  # one filmstrip panel, width x height, pixels
@@ -107,7 +108,7 @@ def solo(session: Session, lane: int, k: int):
     nodes = list(stage.refs.values()) + [n for row in stage.lanes for n in row]
     keep = stage.lanes[lane][k]
     before = [(n.frame.visible, n.label.visible) for n in nodes]
-    with session._draw, session.target.atomic():
+    with session.drawing, session.target.atomic():
         for n in nodes:
             n.label.visible = False
             if n is not keep:
@@ -115,7 +116,7 @@ def solo(session: Session, lane: int, k: int):
     try:
         yield
     finally:
-        with session._draw, session.target.atomic():
+        with session.drawing, session.target.atomic():
             for n, (frame, label) in zip(nodes, before):
                 n.frame.visible, n.label.visible = frame, label
 
@@ -143,7 +144,7 @@ def filmstrip(session: Session, levels: Sequence[float], panel: tuple[int, int] 
         for n, (level, f) in enumerate(zip(levels, frames)):
             if cancel():
                 raise Cancelled
-            pixels = session.render_frame(f, H, W, camera=camera)
+            pixels = render_frame(session, f, H, W, camera=camera)
             step = "initial noise" if f == 0 else f"update {f} of {rec.x.shape[0] - 1}"
             panels.append(label_panel(pixels, f"σ = {level:g}", f"σ(t) = {rec.sigma[f]:.3g} · {step}"))
             if on_progress is not None:
@@ -164,7 +165,7 @@ def snapshot(session: Session, size: tuple[int, int] | None = None) -> Image.Ima
     if not isinstance(client, viser.ClientHandle):
         raise RuntimeError("a snapshot needs a browser tab: this session is not a client's")
     W, H = size if size is not None else (int(client.camera.image_width) or 1280, int(client.camera.image_height) or 720)
-    with session._draw:  # no frame lands between what is shown and the pixels
+    with session.drawing:  # no frame lands between what is shown and the pixels
         return Image.fromarray(client.get_render(H, W, timeout=30.0))
 
 

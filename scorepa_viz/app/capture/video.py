@@ -4,7 +4,7 @@ One capture path for the viewer's Record button and for `scorepa-viz record`. `p
 recorded frame of every video frame: a title card (category, shape, sampler settings), the run
 spread evenly in log σ(t) as the playback paces it (or every n-th update), then a hold on the final
 assembly with its metrics. For each distinct frame the session draws that recorded frame (one atomic
-batch), the browser tab renders exactly it (`Session.render_frame` -> viser's `get_render`), the
+batch), the browser tab renders exactly it (`render_frame` -> viser's `get_render`), the
 caption (step, phase, σ(t); the metrics at the end) is drawn into the pixels with PIL and the frame
 goes to the writer, which writes a temporary file that replaces the target only once it reads back
 whole (scorepa_viz.atomic).
@@ -29,6 +29,23 @@ from .encode import write_video
 from .plan import GIF_MAX_FRAMES, HOLD_S, RENDER_FPS, TITLE_S, plan_video, video_format
 
 Progress = Callable[[int, int], None]  # (renders done, renders in all)
+
+
+def render_frame(session: Session, frame: int, height: int, width: int, camera: tuple | None = None,
+                 timeout: float = 30.0) -> np.ndarray:
+    """Show recorded `frame` and return this tab's render of exactly it: (height, width, 3) uint8 RGB.
+
+    camera: (wxyz, position, fov radians) to render from, else the tab's current view. The drawing
+    lock is held from drawing to the returned pixels, so scrubbing or replay cannot move the scene
+    in between; the render request follows the frame's atomic batch on the same socket, and
+    viser's client applies a batch before rendering.
+    """
+    if not isinstance(session.target, viser.ClientHandle):
+        raise RuntimeError("rendering needs a browser tab: this session is not a client's")
+    pose = {} if camera is None else dict(wxyz=camera[0], position=camera[1], fov=camera[2])
+    with session.drawing:
+        session.show_frame(frame)
+        return session.target.get_render(height, width, timeout=timeout, **pose)
 
 
 def camera_pose(client: viser.ClientHandle) -> tuple[np.ndarray, np.ndarray, float]:
@@ -64,12 +81,22 @@ def _render(session: Session, frame: int, size: tuple[int, int], camera: tuple, 
     change (the final metrics) would show them stale.
     """
     W, H = size
-    image = session.render_frame(frame, H, W, camera)
+    image = render_frame(session, frame, H, W, camera)
     if twice:
-        image = session.render_frame(frame, H, W, camera)
+        image = render_frame(session, frame, H, W, camera)
     if image.shape[:2] != (H, W):  # never seen; keep the promise of the asked size anyway
         image = np.asarray(Image.fromarray(image[..., :3]).resize((W, H), Image.Resampling.LANCZOS))
     return image
+
+
+def _plan(recs: list, fmt: str, fps: float, **kw):
+    """The video plan of the longest row (`plan_video`'s keywords); ValueError for a GIF over its frame budget."""
+    longest = max(recs, key=lambda r: r.n_frames)
+    plan = plan_video(longest.sigma[: longest.n_frames], longest.phase[: longest.n_frames], fps, **kw)
+    if fmt == "gif" and plan.n_frames > GIF_MAX_FRAMES:
+        raise ValueError(f"a GIF takes at most {GIF_MAX_FRAMES} frames, this one needs {plan.n_frames}: "
+                         f"lower --fps or --duration, or write an mp4")
+    return plan
 
 
 def capture_video(session: Session, path: str | os.PathLike, every: int | None = None, fps: float = 30.0,
@@ -96,19 +123,15 @@ def capture_video(session: Session, path: str | os.PathLike, every: int | None =
         raise ValueError("nothing recorded yet: sample first")
     path = Path(path)
     fmt = fmt or video_format(path)
-    longest = max(recs, key=lambda r: r.n_frames)
-    plan = plan_video(longest.sigma[: longest.n_frames], longest.phase[: longest.n_frames], fps, frames=frames,
-                      duration=duration, every=every, title_s=title_s, hold_s=hold_s, render_fps=render_fps)
-    if fmt == "gif" and plan.n_frames > GIF_MAX_FRAMES:
-        raise ValueError(f"a GIF takes at most {GIF_MAX_FRAMES} frames, this one needs {plan.n_frames}: "
-                         f"lower --fps or --duration, or write an mp4")
+    plan = _plan(recs, fmt, fps, frames=frames, duration=duration, every=every, title_s=title_s, hold_s=hold_s,
+                 render_fps=render_fps)
     check_output_path(path)
     camera = camera if camera is not None else camera_pose(session.target)
     title = run_title(session)
     p = session.panels
     back_to, traces = session.frame, p.gui_traces.value
     last = session.frames - 1
-    session._set_quietly(p.gui_traces, False)  # trails off in a video: at high σ they are lines across the view
+    session.set_quietly(p.gui_traces, False)  # trails off in a video: at high σ they are lines across the view
 
     def frames_of_video() -> Iterator[np.ndarray]:
         if plan.title:
@@ -134,6 +157,6 @@ def capture_video(session: Session, path: str | os.PathLike, every: int | None =
     try:
         write_video(path, frames_of_video(), plan.n_frames, fps, fmt)
     finally:
-        session._set_quietly(p.gui_traces, traces)
+        session.set_quietly(p.gui_traces, traces)
         session.show_frame(back_to)
     return path

@@ -29,27 +29,38 @@ def show_numbers_again(session) -> None:
     for h, v in zip(handles, values):
         step = h.step if h.step else 1
         nudged = v + step if (h.max is None or v + step <= h.max) else v - step
-        session._set_quietly(h, type(v)(nudged))
+        session.set_quietly(h, type(v)(nudged))
     session.target.flush()
     time.sleep(REDISPLAY_S)
     for h, v in zip(handles, values):
-        session._set_quietly(h, v)
+        session.set_quietly(h, v)
     session.target.flush()
 
 
 def wire_controls(session) -> None:
     """Attach the callbacks of `session.panels` to `session` (a session.Session)."""
-    p = session.panels
-
     def unless_quiet(action):
         return lambda _: None if session.is_quiet() else action()
 
+    _wire_shape(session, unless_quiet)
+    _wire_sampler(session, unless_quiet)
+    _wire_run_and_display(session, unless_quiet)
+
+
+def _wire_shape(session, unless_quiet) -> None:
+    """The Shape folder: which shape, how the references are drawn, the camera."""
+    p = session.panels
     p.gui_shape.on_update(unless_quiet(lambda: session.load_shape(int(p.gui_shape.value))))
     p.gui_random.on_click(lambda _: session.random_shape())
     p.gui_reference.on_update(lambda _: session.refresh_layout())
     p.gui_bglobal.on_update(lambda _: session.refresh_layout())
     p.gui_draw_as.on_update(lambda _: session.rebuild())
     p.gui_frame_camera.on_click(lambda _: session.stage.frame_camera(force=True))
+
+
+def _wire_sampler(session, unless_quiet) -> None:
+    """The Sampler folder: a knob changed mid-run restarts the run with it; N's two controls follow each other."""
+    p = session.panels
 
     def restart_if_sampling() -> None:  # a knob changed mid-run: restart with it (cancel + join first)
         if session.sampling:
@@ -65,7 +76,7 @@ def wire_controls(session) -> None:
 
     # N's log-scale slider and its number box follow each other; the box holds the value runs use.
     def on_steps(_) -> None:  # also for values the session shows itself (a link, a config)
-        session._set_quietly(p.gui_steps_log, log_from_steps(int(p.gui_steps.value)))
+        session.set_quietly(p.gui_steps_log, log_from_steps(int(p.gui_steps.value)))
 
     def on_steps_log(_) -> None:
         if not session.is_quiet():
@@ -79,6 +90,11 @@ def wire_controls(session) -> None:
         if KNOBS[name].choices:
             handle.on_update(unless_quiet(restart_if_sampling))
     p.gui_compare.on_update(unless_quiet(restart_if_sampling))
+
+
+def _wire_run_and_display(session, unless_quiet) -> None:
+    """Sample, Stop, Regenerate, the timeline, and the display knobs (playback length, traces, arrows)."""
+    p = session.panels
 
     def on_sample(_) -> None:
         show_numbers_again(session)

@@ -80,6 +80,15 @@ class Panels:
         self.gui_stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP, disabled=True)
         self.gui_status = gui.add_markdown("**Status:** idle")
 
+        self._shape_folder(gui, n_shapes, has_meshes, has_bglobal)
+        self._sampler_folder(gui, defaults, k)
+        self._progress_folder(gui)
+        self._timeline_folder(gui)
+        self._record_folder(gui)
+        self._teaching_folder(gui)
+        self._metrics_folder(gui)
+
+    def _shape_folder(self, gui: viser.GuiApi, n_shapes: int, has_meshes: bool, has_bglobal: bool) -> None:
         with gui.add_folder("Shape"):
             # A one-shape file still gets a usable slider: max must exceed min.
             self.gui_shape = gui.add_slider("Shape index", min=0, max=max(n_shapes - 1, 1), step=1, initial_value=0,
@@ -94,6 +103,7 @@ class Panels:
                                                 hint="The deterministic B-Global baseline's single answer, right of the samples")
             self.gui_frame_camera = gui.add_button("Frame all")
 
+    def _sampler_folder(self, gui: viser.GuiApi, defaults: SamplerConfig, k: int) -> None:
         with gui.add_folder("Sampler"):
             # One control per SamplerConfig field, named gui_<field> (gui_sampler, gui_steps, ...).
             self.sampler_handles: dict[str, viser.GuiInputHandle] = {}
@@ -115,10 +125,12 @@ class Panels:
             self.gui_regenerate = gui.add_button("Regenerate", icon=viser.Icon.REFRESH,
                                                  hint="New samples with a new random seed")
 
+    def _progress_folder(self, gui: viser.GuiApi) -> None:
         with gui.add_folder("Progress"):
             self.gui_readout = gui.add_markdown("phase —")
             self.gui_progress = gui.add_progress_bar(0.0)
 
+    def _timeline_folder(self, gui: viser.GuiApi) -> None:
         with gui.add_folder("Timeline"):
             self.gui_timeline = gui.add_slider("Update", min=0, max=1, step=1, initial_value=0, disabled=True)
             self.gui_play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, disabled=True)
@@ -131,6 +143,7 @@ class Panels:
             self.gui_autoplay = gui.add_checkbox("Play back after sampling", True,
                                                  hint="When a run finishes, play it back from the start at this pace")
 
+    def _record_folder(self, gui: viser.GuiApi) -> None:
         # Hidden until a recorder is attached (recorder.Recorder, by the viewer), which wires it up.
         self.record_folder = gui.add_folder("Record", expand_by_default=False, visible=False)
         with self.record_folder:
@@ -151,6 +164,7 @@ class Panels:
             self.gui_record_progress = gui.add_progress_bar(0.0)
             self.gui_record_status = gui.add_markdown("Sample first, then record the run.")
 
+    def _teaching_folder(self, gui: viser.GuiApi) -> None:
         with gui.add_folder("Teaching aids"):
             self.gui_poses = gui.add_dropdown("Poses shown", POSE_OPTIONS, initial_value=POSE_OPTIONS[0])
             self.gui_traces = gui.add_checkbox("Trajectories", False, hint="Recent part centres as fading lines")
@@ -160,6 +174,7 @@ class Panels:
                                                     "points at the network's denoised estimate (Tweedie)")
             self.gui_arrow_scale = self._control(gui, VIEW_KNOBS["arrow_scale"], 1.0)
 
+    def _metrics_folder(self, gui: viser.GuiApi) -> None:
         self.metrics_folder = gui.add_folder("Metrics")
         with self.metrics_folder:
             with gui.add_folder("What the metrics mean", expand_by_default=False):

@@ -71,7 +71,7 @@ class ForwardNoising:
     def refresh(self, rebuild: bool = False, frame: bool = False) -> None:
         """Redraw for the current shape and σ (`rebuild`: new nodes, e.g. meshes <-> clouds; `frame`: aim the camera)."""
         s = self.session
-        with s._draw, s.target.atomic():  # the session's drawing lock: scrubbing and loading a shape take it too
+        with s.drawing, s.target.atomic():  # the session's drawing lock: scrubbing and loading a shape take it too
             if not self.gui_show.value or s.shape is None or s.closed:
                 self._remove()
                 self.gui_readout.content = "Shows x_t = x_0 + σ z and x̂_0 = x_t + σ² S(x_t, t)."
