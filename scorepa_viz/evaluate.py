@@ -137,17 +137,32 @@ def evaluate_method(model: torch.nn.Module, file: ShapeFile, method: Method, sam
         if protocol in protocols:
             s = (totals if protocol == "ours" else official).summary()
             extra = {"official_batch_size": official_batch_size} if protocol == "official" else {}
+            per_sample = ({k: s[k] for k in ("pa_mean", "ca_mean", "success", "shapes_success", "by_parts")}
+                          if protocol == "ours" else {})  # what a viewer sees: every sample, scored as ours
             rows.append({"method": method.name, "protocol": protocol,
-                         **{k: s[k] for k in ("scd", "pa", "ca", "qds", "wqds")}, **common, **extra})
+                         **{k: s[k] for k in ("scd", "pa", "ca", "qds", "wqds")}, **per_sample, **common, **extra})
     return rows
 
 
 def format_table(results: list[dict]) -> str:
-    head = f"{'method':<18}{'SCD':>9}{'PA %':>8}{'CA %':>8}{'QDS 1e-5':>10}{'WQDS 1e-4':>11}{'s/shape':>9}"
+    """Table 1's best-of-K columns, then the per-sample ones (ours only) and, below, success by part count."""
+    head = (f"{'method':<18}{'SCD':>9}{'PA %':>8}{'CA %':>8}{'QDS 1e-5':>10}{'WQDS 1e-4':>11}{'s/shape':>9}"
+            f"{'PA/smp':>8}{'CA/smp':>8}{'success':>9}")
     lines = [head, "-" * len(head)]
+
+    def num(v, width: int, digits: int = 2) -> str:
+        return f"{'-':>{width}}" if v is None else f"{v:>{width}.{digits}f}"
+
     for r in results:
         lines.append(f"{r['method']:<18}{r['scd']:>9.4f}{r['pa']:>8.2f}{r['ca']:>8.2f}"
-                     f"{r['qds'] * 1e5:>10.3f}{r['wqds'] * 1e4:>11.3f}{r['seconds_per_shape']:>9.3f}")
+                     f"{r['qds'] * 1e5:>10.3f}{r['wqds'] * 1e4:>11.3f}{r['seconds_per_shape']:>9.3f}"
+                     f"{num(r.get('pa_mean'), 8, 1)}{num(r.get('ca_mean'), 8, 1)}"
+                     + (f"{r['success']:>8.1f}%" if r.get("success") is not None else f"{'-':>9}"))
+    for r in results:
+        if r.get("by_parts"):
+            cells = [f"{name} parts: {b['success']:.1f}% of samples whole, PA/smp {b['pa_mean']:.1f} ({b['shapes']} shapes)"
+                     for name, b in r["by_parts"].items() if b["shapes"]]
+            lines.append(f"  {r['method']}: " + "; ".join(cells))
     return "\n".join(lines)
 
 

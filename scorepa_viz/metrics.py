@@ -522,6 +522,31 @@ def assembly_metrics(
     )
 
 
+PART_COUNT_BINS = {"2-5": (2, 5), "6-9": (6, 9), "10+": (10, 10**6)}  # shapes by their part count
+
+
+def per_sample_summary(samples: list[tuple[int, list[int], list[int], int]]) -> dict[str, float]:
+    """Quality of every sample, not only the best of K (what a viewer sees), from MetricTotals.samples.
+
+    pa_mean / ca_mean: percent of the parts placed / contacts kept, pooled over every sample;
+    success: percent of samples with every part placed; shapes_success: percent of shapes with at
+    least one such sample; best_pa: the best-of-K PA of these shapes; shapes: how many.
+    """
+    def pct(num: float, den: float) -> float:
+        return 100.0 * num / den if den else math.nan
+
+    placed = sum(sum(k) for _, k, _, _ in samples)
+    parts = sum(n * len(k) for n, k, _, _ in samples)
+    kept = sum(sum(c) for _, _, c, nc in samples if nc)
+    contacts = sum(nc * len(c) for _, _, c, nc in samples if nc)
+    full = [[p == n for p in k] for n, k, _, _ in samples]
+    return {"pa_mean": pct(placed, parts), "ca_mean": pct(kept, contacts),
+            "success": pct(sum(map(sum, full)), sum(map(len, full))),
+            "shapes_success": pct(sum(any(f) for f in full), len(full)),
+            "best_pa": pct(sum(max(k) for _, k, _, _ in samples), sum(n for n, _, _, _ in samples)),
+            "shapes": len(samples)}
+
+
 @dataclass
 class MetricTotals:
     """Dataset totals with minimum matching over each shape's K samples.
@@ -541,9 +566,13 @@ class MetricTotals:
     n_contacts: int = 0
     qds: list[float] = field(default_factory=list)
     wqds: list[float] = field(default_factory=list)
+    # Per sample, one entry per shape: (real parts, (K,) parts placed, (K,) correct contacts, contact pairs).
+    samples: list[tuple[int, list[int], list[int], int]] = field(default_factory=list)
 
     def add(self, metrics: AssemblyMetrics) -> None:
         """Add one shape's `AssemblyMetrics`."""
+        self.samples.append((metrics.n_parts, metrics.part_correct.sum(-1).tolist(),
+                             metrics.contact_correct.tolist(), metrics.n_contacts))
         self.n_shapes += 1
         self.scd_sum += float(metrics.scd.min())
         self.best_parts += int(metrics.part_correct.sum(-1).max())
@@ -572,4 +601,7 @@ class MetricTotals:
             "qds": ratio(sum(self.qds), len(self.qds)),
             "wqds": ratio(sum(self.wqds), len(self.wqds)),
             "n_shapes": self.n_shapes,
+            **per_sample_summary(self.samples),
+            "by_parts": {name: per_sample_summary([s for s in self.samples if lo <= s[0] <= hi])
+                         for name, (lo, hi) in PART_COUNT_BINS.items()},
         }

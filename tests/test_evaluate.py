@@ -46,6 +46,12 @@ def test_table1_form_writes_every_number_and_the_settings(setup, tmp_path):
     assert res["results"][1]["qds"] == 0.0  # one deterministic answer has no diversity
     assert res["settings"]["samples"] == 2 and res["settings"]["shapes"] == 2
     assert "fpc-300" in r.stdout and "b-global" in r.stdout
+    # per-sample quality beside Table 1's best of K: in the JSON and in the printed table
+    for m in res["results"]:
+        assert 0 <= m["pa_mean"] <= m["pa"] and 0 <= m["success"] <= 100 and 0 <= m["shapes_success"] <= 100
+        assert set(m["by_parts"]) == {"2-5", "6-9", "10+"}
+        assert sum(b["shapes"] for b in m["by_parts"].values()) == 2
+    assert "PA/smp" in r.stdout and "success" in r.stdout and "of samples whole" in r.stdout
 
 
 @pytest.mark.slow

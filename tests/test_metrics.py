@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import math
 import pytest
 import torch
 
@@ -242,7 +243,11 @@ def test_padded_parts_with_garbage_poses_change_nothing():
     assert torch.equal(m.contact_correct, plain.contact_correct)
     assert (m.n_parts, m.n_contacts) == (plain.n_parts, plain.n_contacts)
     torch.testing.assert_close(m.matched_pose7[:, :6], plain.matched_pose7)
-    assert totals_of(m) == pytest.approx(totals_of(plain))
+    got, want = totals_of(m), totals_of(plain)
+    got_bins, want_bins = got.pop("by_parts"), want.pop("by_parts")
+    assert got == pytest.approx(want, nan_ok=True)
+    for name in want_bins:
+        assert got_bins[name] == pytest.approx(want_bins[name], nan_ok=True)
 
 
 def test_assembly_metrics_agree_between_the_kdtree_and_the_dense_path():
@@ -310,6 +315,30 @@ def test_totals_pool_parts_over_shapes_rather_than_average_ratios():
     assert summary["pa"] == pytest.approx(100.0 * (6 + 4) / 12)
     assert summary["ca"] == pytest.approx(100.0 * 10 / 20)
     assert summary["n_shapes"] == 2
+
+
+def test_per_sample_quality_counts_every_sample_not_only_the_best_of_k():
+    chair = make_chair()
+    pred = chair.gt_pose7.clone()
+    pred[SEAT, :3] += 10.0
+    m = score(chair, torch.stack([chair.gt_pose7, pred, chair.gt_pose7, pred]))  # 2 of 4 samples whole
+    summary = totals_of(m)
+    assert summary["pa"] == 100.0  # best of K: a whole sample exists
+    assert summary["success"] == 50.0 and summary["shapes_success"] == 100.0
+    assert summary["pa_mean"] == pytest.approx(100.0 * (6 + 5 + 6 + 5) / 24)
+    assert summary["ca_mean"] < 100.0
+    bins = summary["by_parts"]
+    assert bins["6-9"]["shapes"] == 1 and bins["6-9"]["success"] == 50.0
+    assert bins["2-5"]["shapes"] == 0 and math.isnan(bins["2-5"]["success"])
+
+
+def test_a_shape_whose_every_sample_misplaces_a_part_has_no_success():
+    chair = make_chair()
+    pred = chair.gt_pose7.clone()
+    pred[BACK, :3] -= 10.0
+    summary = totals_of(score(chair, torch.stack([pred, pred])))
+    assert summary["success"] == 0.0 and summary["shapes_success"] == 0.0
+    assert summary["best_pa"] == pytest.approx(100.0 * 5 / 6)
 
 
 # ---------------------------------------------------------------- diversity

@@ -248,6 +248,13 @@ def test_one_sample_gets_no_best_star_and_no_plural():
     s = RunScores(np.array([0.01]), np.array([1.0]), np.array([1.0]), float("nan"), float("nan"), 0)
     text = format_scores("FPC", s)
     assert "★" not in text and "1 samples" not in text
+    assert "Fully assembled" in text
+
+
+def test_the_read_out_says_how_many_samples_are_fully_assembled():
+    s = RunScores(np.array([0.01, 0.02, 0.03, 0.5]), np.array([1.0, 1.0, 1.0, 0.75]), np.ones(4),
+                  1e-4, 1e-4, 0)
+    assert "3 of 4 samples fully assembled" in format_scores("FPC", s)
 
 
 def test_record_status_no_longer_says_sample_first_after_a_run(session):

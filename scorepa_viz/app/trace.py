@@ -211,7 +211,10 @@ def score_recording(rec: RunTrace, truth: ShapeTruth, frames: np.ndarray, curve_
 def format_scores(name: str, s: RunScores) -> str:
     """Markdown table of per-sample SCD / PA / CA, then QDS and WQDS."""
     several = len(s.scd) > 1
-    rows = [f"**{name}**" + (" — best sample ★ (lowest SCD)" if several else ""), "",
+    full = int(np.sum(s.pa >= 1.0))  # every real part placed (pa is placed / real parts, exactly 1.0 then)
+    whole = (f"**{full} of {len(s.pa)} samples fully assembled** (every part placed)" if several
+             else f"**{'Fully assembled' if full else 'Not fully assembled'}** (every part placed: {'yes' if full else 'no'})")
+    rows = [f"**{name}**" + (" — best sample ★ (lowest SCD)" if several else ""), "", whole, "",
             "| sample | SCD | PA | CA |", "|---|---|---|---|"]
     for k in range(len(s.scd)):
         star = " ★" if several and k == s.best else ""
