@@ -55,6 +55,7 @@ from .threads import Background
 from .workarounds import drop_spent_removals, limit_malloc_arenas, return_freed_memory
 
 NOTICES_KEPT = 100  # notifications kept for tests and scripts (`notices`); older ones are dropped
+EVENTS_KEPT = 200  # thread starts and stops kept (`events`)
 
 
 class Session:
@@ -84,6 +85,9 @@ class Session:
         self.revealed = False  # whether the final metrics are on show (only at a scored run's last frame)
         self.stats: dict[str, float] = {}
         self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=NOTICES_KEPT)
+        # What started and stopped the session's threads, and why: (seconds, thread, event). For the
+        # rare run whose playback never came (issue 23): a test that sees it prints these.
+        self.events: collections.deque[tuple[float, str, str]] = collections.deque(maxlen=EVENTS_KEPT)
         limit_malloc_arenas()
 
         try:
@@ -190,6 +194,7 @@ class Session:
             with self.drawing:
                 self.stage.ensure_lanes(job.k, tuple(name for name, _ in lanes))
             self.state = "sampling"
+            self._log(f"start a run: N {lanes[0][1].steps}, C_F {lanes[0][1].final_corrector_steps}, K {job.k}")
             self._worker.start(self._run, job)
 
     def stop(self) -> None:
@@ -267,6 +272,7 @@ class Session:
         """Play / pause the timeline replay."""
         with self._control, self._starting:
             if self.playing:
+                self._log("pause the player")
                 self._player.stop()
                 return
             if not self.recordings or self.sampling or self.busy:
@@ -275,6 +281,7 @@ class Session:
 
     def _start_player(self, frame: int) -> None:
         """Play the timeline back from `frame` (callers hold _starting)."""
+        self._log(f"start the player at frame {frame}")
         self._player.stop()
         self.show_frame(frame)
         self.panels.gui_play.label = "Pause"
@@ -412,10 +419,14 @@ class Session:
                 self.panels.gui_record_status.content = "Ready: record this run."
         # Play the finished run back at a watchable pace, from this thread: see "Autoplay" above.
         if self.state != "done" or not self.panels.gui_autoplay.value:
+            self._log(f"run ended {self.state}, no autoplay (autoplay {self.panels.gui_autoplay.value})")
             return
         with self._starting:
             if not cancel.is_set() and not self.closed and not self.busy and self.frames > 1:
                 self._start_player(0)
+            else:
+                self._log(f"no autoplay: cancelled {cancel.is_set()}, closed {self.closed}, busy {self.busy}, "
+                          f"frames {self.frames}")
 
     def _show_scores(self, frames: np.ndarray) -> None:
         """Per-sample labels, the best-sample outline, the metrics table and the two charts."""
@@ -435,8 +446,15 @@ class Session:
     def _set_status(self, text: str) -> None:
         self.panels.gui_status.content = f"**Status:** {text}"
 
+    def _log(self, event: str) -> None:
+        """Keep `event` in `events`, with the time, the thread and the action that asked for it."""
+        caller = next((f.name for f in reversed(traceback.extract_stack(limit=6)[:-2])
+                       if f.name not in ("_log", "_stop_threads", "_start_player")), "?")
+        self.events.append((round(time.monotonic(), 3), threading.current_thread().name, f"{event} (from {caller})"))
+
     # -- thread control (callers hold _control) ---------------------------------------------------
     def _stop_threads(self) -> None:
+        self._log(f"stop threads: sampling {self._worker.alive}, playing {self._player.alive}, task {self._task.alive}")
         # The sampling thread first: once it has been joined, it can start no playback (see "Autoplay").
         self._task.stop()
         self._worker.stop()
