@@ -142,7 +142,7 @@ def test_paced_playback_reaches_the_end_and_reveals_the_metrics_in_the_browser(b
             runs = [(r.name, r.config.steps, r.config.final_corrector_steps, r.n_frames) for r in session.recordings]
             raise AssertionError(f"no playback: state {session.state}, {p.gui_status.content!r}, runs {runs}, "
                                  f"autoplay {p.gui_autoplay.value}, closed {session.closed}, tabs {len(viewer.sessions)}, "
-                                 f"notices {list(session.notices)[-3:]}; events: "
+                                 f"notices {list(session.notices)[-3:]}, sampling thread alive {session._worker.alive}; events: "
                                  + " | ".join(f"{t} {who}: {what}" for t, who, what in list(session.events)[-25:])) from None
         assert session.state == "done" and not session.revealed  # the playback starts over: no verdict yet
         start = time.perf_counter()
