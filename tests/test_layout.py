@@ -133,21 +133,25 @@ def test_paced_playback_reaches_the_end_and_reveals_the_metrics_in_the_browser(b
         p = session.panels
         p.gui_steps.value, p.gui_final_corrector_steps.value, p.gui_k.value = 20, 4, 3
         p.gui_speed.value, p.gui_loop.value = 2.0, False
+        clicked = time.monotonic()
         page.get_by_role("button", name="Sample").click()
-        # Watch the server, not the browser, for the playback: it lasts 3.5 s, and a loaded machine can
-        # draw the "done" status later than that. The browser is checked once the playback has ended.
+        # Read the playback off the session's own record, not by watching `session.playing` after the
+        # click: Playwright's click returns once chromium acknowledges it, and a renderer busy drawing
+        # the run can acknowledge it seconds late, after the 3.5 s playback is over (the failure of
+        # issue 23: "no playback", or "revealed" at what the test took for the start).
+        def ended() -> list:
+            return [(t, e) for t, _, e in list(session.events) if t > clicked and e.startswith("the player ended")]
+
         try:
-            wait_until(lambda: session.playing, timeout=TIMEOUT_MS / 1000)
-        except AssertionError:  # say what the session did instead (this test has failed only under load)
-            runs = [(r.name, r.config.steps, r.config.final_corrector_steps, r.n_frames) for r in session.recordings]
-            raise AssertionError(f"no playback: state {session.state}, {p.gui_status.content!r}, runs {runs}, "
-                                 f"autoplay {p.gui_autoplay.value}, closed {session.closed}, tabs {len(viewer.sessions)}, "
-                                 f"notices {list(session.notices)[-3:]}, sampling thread alive {session._worker.alive}; events: "
+            wait_until(lambda: ended(), timeout=TIMEOUT_MS / 1000)
+        except AssertionError:  # say what the session did instead
+            raise AssertionError(f"no playback: state {session.state}, {p.gui_status.content!r}, events: "
                                  + " | ".join(f"{t} {who}: {what}" for t, who, what in list(session.events)[-25:])) from None
-        assert session.state == "done" and not session.revealed  # the playback starts over: no verdict yet
-        start = time.perf_counter()
-        wait_until(lambda: not session.playing, timeout=15)
-        assert 1.5 < time.perf_counter() - start < 8  # 2 s of playback, then the hold
+        starts = [t for t, _, e in list(session.events) if t > clicked and e.startswith("start the player at frame 0")]
+        (end, last), = ended()
+        assert len(starts) == 1 and 1.5 < end - starts[0] < 8, (starts, end)  # 2 s of playback, then the hold
+        assert f"at frame {session.frames - 1} of {session.frames} (cancelled False)" in last
+        assert session.state == "done" and not session.playing
         assert session.frame == session.frames - 1 and session.revealed
         page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
         assert any("★ best" in nodes.label.text for nodes in session.stage.lanes[0])

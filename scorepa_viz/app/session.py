@@ -208,6 +208,8 @@ class Session:
 
     def show_frame(self, frame: int) -> None:
         """Draw every row at recorded frame `frame` (clamped per row) as one atomic update."""
+        if not threading.current_thread().name.startswith("scorepa-"):  # a callback or a script, not our threads
+            self._log(f"show frame {frame}")
         with self.drawing:
             recs = self.recordings
             if not recs or not self.stage.lanes or self.closed:
