@@ -39,5 +39,4 @@ def play_timeline(cancel: threading.Event, session) -> None:
             session.show_frame(frame)
     p.gui_play.label = "Play"
     p.gui_play.icon = viser.Icon.PLAYER_PLAY
-    session.events.append((round(time.monotonic(), 3), threading.current_thread().name,
-                           f"the player ended at frame {session.frame} of {n} (cancelled {cancel.is_set()})"))
+    session.log_event(f"the player ended at frame {session.frame} of {n} (cancelled {cancel.is_set()})")

@@ -16,8 +16,8 @@ recording); each frame is sent inside one `atomic()` block so the browser never 
 Queuing a viser message never blocks, so the Python side never waits for the browser.
 
 Locks: `_control` serialises the actions that start or stop threads and is never taken by a worker, so
-joining under it cannot deadlock; `_draw` (re-entrant) serialises drawing between the worker, the player
-and scrubbing callbacks; `_starting` (never held while joining, never taken under `_draw`) makes "may a
+joining under it cannot deadlock; `drawing` (re-entrant) serialises drawing between the worker, the player
+and scrubbing callbacks; `_starting` (never held while joining, never taken under `drawing`) makes "may a
 thread start now?" and its start one step, for starts that do not hold `_control`.
 
 Autoplay. A finished run starts its own playback from the sampling thread, with no wait on `_control`
@@ -194,7 +194,7 @@ class Session:
             with self.drawing:
                 self.stage.ensure_lanes(job.k, tuple(name for name, _ in lanes))
             self.state = "sampling"
-            self._log(f"start a run: N {lanes[0][1].steps}, C_F {lanes[0][1].final_corrector_steps}, K {job.k}")
+            self.log_event(f"start a run: N {lanes[0][1].steps}, C_F {lanes[0][1].final_corrector_steps}, K {job.k}")
             self._worker.start(self._run, job)
 
     def stop(self) -> None:
@@ -209,7 +209,7 @@ class Session:
     def show_frame(self, frame: int) -> None:
         """Draw every row at recorded frame `frame` (clamped per row) as one atomic update."""
         if not threading.current_thread().name.startswith("scorepa-"):  # a callback or a script, not our threads
-            self._log(f"show frame {frame}")
+            self.log_event(f"show frame {frame}")
         with self.drawing:
             recs = self.recordings
             if not recs or not self.stage.lanes or self.closed:
@@ -274,7 +274,7 @@ class Session:
         """Play / pause the timeline replay."""
         with self._control, self._starting:
             if self.playing:
-                self._log("pause the player")
+                self.log_event("pause the player")
                 self._player.stop()
                 return
             if not self.recordings or self.sampling or self.busy:
@@ -283,7 +283,7 @@ class Session:
 
     def _start_player(self, frame: int) -> None:
         """Play the timeline back from `frame` (callers hold _starting)."""
-        self._log(f"start the player at frame {frame}")
+        self.log_event(f"start the player at frame {frame}")
         self._player.stop()
         self.show_frame(frame)
         self.panels.gui_play.label = "Pause"
@@ -421,13 +421,13 @@ class Session:
                 self.panels.gui_record_status.content = "Ready: record this run."
         # Play the finished run back at a watchable pace, from this thread: see "Autoplay" above.
         if self.state != "done" or not self.panels.gui_autoplay.value:
-            self._log(f"run ended {self.state}, no autoplay (autoplay {self.panels.gui_autoplay.value})")
+            self.log_event(f"run ended {self.state}, no autoplay (autoplay {self.panels.gui_autoplay.value})")
             return
         with self._starting:
             if not cancel.is_set() and not self.closed and not self.busy and self.frames > 1:
                 self._start_player(0)
             else:
-                self._log(f"no autoplay: cancelled {cancel.is_set()}, closed {self.closed}, busy {self.busy}, "
+                self.log_event(f"no autoplay: cancelled {cancel.is_set()}, closed {self.closed}, busy {self.busy}, "
                           f"frames {self.frames}")
 
     def _show_scores(self, frames: np.ndarray) -> None:
@@ -448,15 +448,15 @@ class Session:
     def _set_status(self, text: str) -> None:
         self.panels.gui_status.content = f"**Status:** {text}"
 
-    def _log(self, event: str) -> None:
+    def log_event(self, event: str) -> None:
         """Keep `event` in `events`, with the time, the thread and the action that asked for it."""
         caller = next((f.name for f in reversed(traceback.extract_stack(limit=6)[:-2])
-                       if f.name not in ("_log", "_stop_threads", "_start_player")), "?")
+                       if f.name not in ("log_event", "_stop_threads", "_start_player")), "?")
         self.events.append((round(time.monotonic(), 3), threading.current_thread().name, f"{event} (from {caller})"))
 
     # -- thread control (callers hold _control) ---------------------------------------------------
     def _stop_threads(self) -> None:
-        self._log(f"stop threads: sampling {self._worker.alive}, playing {self._player.alive}, task {self._task.alive}")
+        self.log_event(f"stop threads: sampling {self._worker.alive}, playing {self._player.alive}, task {self._task.alive}")
         # The sampling thread first: once it has been joined, it can start no playback (see "Autoplay").
         self._task.stop()
         self._worker.stop()
