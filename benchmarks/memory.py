@@ -87,12 +87,13 @@ def main() -> None:
 
     from scorepa_viz.app import Session, session as session_module
     from scorepa_viz.app.resources import load_resources
+    from scorepa_viz.configs import Source
     from scorepa_viz.samplers import SamplerConfig
 
     if args.without_bounds:
         for hook in ("limit_malloc_arenas", "return_freed_memory", "drop_spent_removals"):
             setattr(session_module, hook, lambda *a: None)
-    res = load_resources(args.category, max_fps=30.0)
+    res = load_resources(Source(category=args.category), max_fps=30.0)
     config = SamplerConfig.for_category(args.category, steps=args.steps, final_corrector_steps=max(args.steps // 5, 1))
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     session = Session(server, res)  # attached to the server: no browser tab, nobody drains the buffer

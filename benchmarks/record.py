@@ -29,7 +29,6 @@ Take numbers under the shared CPU lock: `flock /tmp/cpu.lock python benchmarks/r
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import subprocess
 import sys
@@ -44,6 +43,7 @@ from scorepa_viz.app import session as session_mod
 from scorepa_viz.app.capture import encode, headless, video
 from scorepa_viz.app.server import Viewer
 from scorepa_viz.app.capture.plan import parse_size
+from scorepa_viz.configs import Source
 
 PIECES = ("resources", "viewer", "chromium", "connect", "sampling", "framing", "scene update",
           "render wait", "caption", "encode", "finish")
@@ -134,16 +134,9 @@ def main() -> int:
     size = parse_size(args.size)
     t = Timers()
     instrument(t)
-    params = inspect.signature(headless.record).parameters
-    kw = dict(category=args.category, shape=args.shape, samples=args.samples, size=size, progress=False)
-    if args.fps is not None:
-        kw["fps"] = args.fps
-    if args.every is not None:
-        kw["every"] = args.every
-    elif "duration" in params:
-        kw["duration"] = args.duration
-    else:
-        raise SystemExit("this version of record() has no --duration; pass --every")
+    config = headless.RecordConfig(out=out, source=Source(category=args.category), shape=args.shape,
+                                   samples=args.samples, size=f"{size[0]}x{size[1]}", fps=args.fps, every=args.every,
+                                   duration=None if args.every is not None else args.duration)
     probed: dict[str, float] = {}
     if args.probe:  # keep the session: time renders on the warm tab before chromium closes
         orig = headless._capture
@@ -155,7 +148,7 @@ def main() -> int:
 
         headless._capture = capture_then_probe
     t0 = time.perf_counter()
-    headless.record(out, **kw)
+    headless.record(config, progress=False)
     total = time.perf_counter() - t0
 
     frames = encode.count_frames(out)

@@ -33,6 +33,8 @@ import numpy as np
 import tyro
 
 from scorepa_viz.app import run_viewer
+from scorepa_viz.app.server import ViewConfig
+from scorepa_viz.configs import Source
 from scorepa_viz.app.scene.nodes import screen_overlaps
 
 REPO = Path(__file__).resolve().parents[1]
@@ -64,8 +66,8 @@ def main(
     out.mkdir(parents=True, exist_ok=True)
     if gallery:
         return take_gallery(out, max_fps, timeout_s)
-    viewer = run_viewer(category, checkpoint=checkpoint, data=data, host="127.0.0.1", port=0,
-                        samples=samples, max_fps=max_fps, block=False)
+    viewer = run_viewer(ViewConfig(Source(category=category, checkpoint=checkpoint, data=data), port=0,
+                                   samples=samples, max_fps=max_fps), block=False)
     try:
         with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
             ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
@@ -120,7 +122,7 @@ def take_gallery(out: Path, max_fps: float, timeout_s: float, size: tuple[int, i
     from playwright.sync_api import sync_playwright
 
     for category, views in itertools.groupby(GALLERY, key=lambda v: v[1]):
-        viewer = run_viewer(category, host="127.0.0.1", port=0, max_fps=max_fps, block=False)
+        viewer = run_viewer(ViewConfig(Source(category=category), port=0, max_fps=max_fps), block=False)
         try:
             with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
                 ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,

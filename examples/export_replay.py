@@ -15,7 +15,7 @@ from typing import Literal
 
 import tyro
 
-from scorepa_viz import record, serve_replay
+from scorepa_viz import RecordConfig, Source, record, serve_replay
 
 
 def main(category: Literal["chair", "table", "lamp"] = "chair", shape: int = 12, samples: int = 4, seed: int = 0, every: int = 2,
@@ -31,16 +31,15 @@ def main(category: Literal["chair", "table", "lamp"] = "chair", shape: int = 12,
         out: the folder to write.
         no_serve: only write the folder.
     """
-    folder = record(None, replay_out=out, category=category, shape=shape, samples=samples, seed=seed,
-                    every=every)["replay"]
-    print(f"wrote {folder}/")
+    folder = record(RecordConfig(replay_out=out, source=Source(category=category), shape=shape, samples=samples,
+                                 seed=seed, every=every))["replay"]
     if no_serve:
         return
     httpd, url = serve_replay(folder)
     print(f"open {url}  (Ctrl-C to stop)")
     try:
         while True:
-            time.sleep(3600)
+            time.sleep(0.2)  # short: a Ctrl-C that lands on the server thread is handled at the next wake
     except KeyboardInterrupt:  # Ctrl-C is how this example stops: no traceback
         print("stopped")
     finally:

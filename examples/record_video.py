@@ -15,7 +15,7 @@ from typing import Literal
 
 import tyro
 
-from scorepa_viz import SamplerConfig, record
+from scorepa_viz import RecordConfig, SamplerConfig, Source, record
 
 
 def main(category: Literal["chair", "table", "lamp"] = "chair", shape: int = 12, samples: int = 4, seed: int = 0,
@@ -36,9 +36,8 @@ def main(category: Literal["chair", "table", "lamp"] = "chair", shape: int = 12,
         out: the .mp4 or .gif to write.
     """
     config = SamplerConfig.for_category(category, sampler=sampler, steps=steps)
-    written = record(out, category=category, shape=shape, config=config, samples=samples, seed=seed, every=every,
-                     size=(width // 2 * 2, height // 2 * 2))  # even sides, as H.264 needs
-    print(f"wrote {written['video']}")
+    record(RecordConfig(out=out, source=Source(category=category), shape=shape, sampler=config,
+                        samples=samples, seed=seed, every=every, size=f"{width}x{height}"))
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ The public API, what the examples and the notebook use:
     for step in assemble_steps(model, batch, SamplerConfig.for_category("chair"), 4): ...
 
 Names resolve on first use (PEP 562), so `import scorepa_viz` stays light: the console script must be
-able to take a Ctrl-C before torch and viser have loaded (launch.py).
+able to take a Ctrl-C before torch and viser have loaded (__main__.py).
 """
 
 from __future__ import annotations
@@ -24,8 +24,10 @@ _API = {
     "pose6_to_pose7": "geometry",                                # the sampler's poses as translation + quaternion
     "assembly_metrics": "metrics", "qds_wqds": "metrics",        # SCD, PA, CA; QDS / WQDS over a set
     "default_checkpoint": "paths", "test_split": "paths",        # the shipped files
-    "run_viewer": "app.server", "record": "app.capture.headless",        # the viewer; a video or replay, headless
-    "write_filmstrip": "app.capture.headless", "serve_replay": "app.capture.replay",
+    "Source": "configs",                                         # what a command loads: category, checkpoint, data
+    "run_viewer": "app.server", "ViewConfig": "app.server",      # the viewer
+    "record": "app.capture.headless", "RecordConfig": "app.capture.headless",  # a video or replay, headless
+    "serve_replay": "app.capture.replay",
     "show": "notebook",                                          # the viewer or a replay inside Jupyter
 }
 __all__ = sorted(_API)

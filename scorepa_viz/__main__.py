@@ -1,6 +1,20 @@
-"""`python -m scorepa_viz ...` is the `scorepa-viz` command (quiet about an early Ctrl-C, see launch.py)."""
+"""The `scorepa-viz` console script, and `python -m scorepa_viz ...`: quiet about Ctrl-C from the first instant.
 
-from scorepa_viz.launch import entrypoint
+Importing the CLI pulls in torch, viser and trimesh, which takes seconds. A SIGINT or SIGTERM in
+that window used to print a KeyboardInterrupt traceback from deep inside an import. Here the two
+signals end the process with one line and 130 (or 143) until `cli.entrypoint` installs its own
+handling (`signals.interruptible`), which cleans up what the command has started.
+"""
+
+from scorepa_viz.signals import leave_quietly_on_signals
+
+
+def entrypoint() -> None:
+    leave_quietly_on_signals()
+    from scorepa_viz.cli import entrypoint as run  # the heavy imports, deliberately after the handlers
+
+    run()
+
 
 if __name__ == "__main__":
     entrypoint()

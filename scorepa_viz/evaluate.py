@@ -18,17 +18,19 @@ import subprocess
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Literal, Optional
 
 import h5py
 import numpy as np
 import torch
+import tyro
 from tqdm import tqdm
 
 from .constants import MAX_SAMPLES
 from .assemble import assemble
 from .atomic import OutputError, atomic_path, check_output_path, write_text
 from .checkpoint import load_checkpoint
+from .configs import SamplerFlags, Source, SourceField, sampler_config
 from .data.dataset import collate
 from .data.h5format import ShapeFile
 from .geometry import pose6_to_pose7
@@ -166,19 +168,36 @@ def format_table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def run_evaluation(category: str = "chair", checkpoint: Optional[Path] = None,
-                   bglobal_checkpoint: Optional[Path] = None, data: Optional[Path] = None, samples: int = 10,
-                   sampler_sweep: bool = False, shapes: Optional[int] = None, seed: int = 0,
-                   json_out: Optional[Path] = None, threads: Optional[int] = None,
-                   methods: Optional[tuple[str, ...]] = None, protocol: str = "ours",
-                   official_batch_size: int = BATCH_SIZE, predictions_out: Optional[Path] = None,
-                   sampler: SamplerConfig | None = None, precision: str = "fp32") -> list[dict]:
+@dataclass(frozen=True)
+class EvalConfig:
+    """Evaluate on the fixed test split: Table 1 form (Score-PA FPC-300 and B-Global), or Table 2 (--sampler-sweep)."""
+
+    source: SourceField = Source()
+    samples: int = 10  # K assemblies per shape (minimum matching over them).
+    sampler_sweep: bool = False  # the Table 2 form: PC at several N, FPC without decay, FPC-200/250/300.
+    shapes: Optional[int] = None  # evaluate only the first this many shapes.
+    seed: int = 0  # sampling seed.
+    json_out: Annotated[Optional[Path], tyro.conf.arg(aliases=("--json",))] = None  # write every number and the exact settings here (paths relative to the project root).
+    threads: Optional[int] = None  # torch CPU threads.
+    methods: Optional[tuple[str, ...]] = None  # run only these rows (e.g. fpc-300 b-global pc-300); default: all rows of the form.
+    protocol: Literal["ours", "official", "both"] = "ours"  # ours (scorepa_viz.metrics), official (the authors' test code, quirks included) or both.
+    official_batch_size: int = BATCH_SIZE  # shapes per batch of the official protocol, whose CA takes the best of K per batch.
+    predictions_out: Optional[Path] = None  # write every sample's predicted poses to this HDF5 file (written atomically).
+    sampler: SamplerFlags = SamplerFlags()  # the Score-PA rows' knobs (Table 2 varies the sampler and N around them).
+
+
+def run_evaluation(config: EvalConfig = EvalConfig()) -> list[dict]:
     """Evaluate on the fixed test split, print the tables, write what was asked; returns the result rows.
 
-    The arguments are `scorepa-viz eval`'s (see cli.eval_cmd); sampler: the Score-PA rows' knobs
-    (default: SamplerConfig.for_category(category)); precision: the score network's edge matmuls
-    (`ScoreNet.set_edge_precision`).
+    The outputs (--json, --predictions-out) are checked before anything is loaded.
     """
+    check_outputs(config.json_out, config.predictions_out)
+    category, checkpoint, bglobal_checkpoint, data = (config.source.category, config.source.checkpoint,
+                                                      config.source.bglobal_checkpoint, config.source.data)
+    samples, sampler_sweep, shapes, seed = config.samples, config.sampler_sweep, config.shapes, config.seed
+    json_out, threads, methods, protocol = config.json_out, config.threads, config.methods, config.protocol
+    official_batch_size, predictions_out = config.official_batch_size, config.predictions_out
+    precision, sampler = config.source.precision, sampler_config(config.sampler, category)
     if not 1 <= samples <= MAX_SAMPLES:
         raise ValueError(f"--samples must be in [1, {MAX_SAMPLES}] (the paper's K is 10), got {samples}")
     if seed < 0:

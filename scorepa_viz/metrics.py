@@ -365,6 +365,49 @@ def correct_parts(
     return correct
 
 
+SWAP_DISTANCE = 0.05  # a misplaced part whose centre is this close to another kind of part's true centre sits in its place
+
+
+def failure_modes(part_pcs: torch.Tensor, pose7: torch.Tensor, gt_pose7: torch.Tensor, geo_part_ids: torch.Tensor,
+                  valid: torch.Tensor | None = None, threshold: float = PA_THRESHOLD) -> dict[str, float]:
+    """How the misplaced parts of K matched assemblies (K, P, 7) of one shape are wrong.
+
+    Each part that PA counts as misplaced is put back twice: at its true translation with its
+    predicted rotation, and at its predicted translation with its true rotation. Rotation right
+    (the first is within `threshold`) means the translation alone is wrong: "translation"; the
+    other way round, "rotation"; neither, "both"; each alone fine but not the two together,
+    "combined". "swapped" counts, among all misplaced parts, those whose centre lies within
+    SWAP_DISTANCE of the true centre of a part of another kind (geo id): seat and back traded.
+    Returns the counts, "parts" (K x real parts), and "translation_errors", the predicted-to-true
+    centre distance of each misplaced part (shape units: its largest part extent is 1).
+    """
+    valid = _check_shape_inputs(part_pcs, pose7, valid)
+    _check_gt(gt_pose7, part_pcs.shape[0])
+    pose7, gt = pose7[:, valid].to(part_pcs.dtype), gt_pose7[valid].to(part_pcs.dtype)
+    pcs, ids = part_pcs[valid], geo_part_ids[valid]
+    truth = apply_pose7(gt, pcs)
+    wrong = chamfer(apply_pose7(pose7, pcs), truth) >= threshold  # (K, V)
+    k = pose7.shape[0]
+    rot_only = torch.cat([gt[None, :, :3].expand(k, -1, -1), pose7[..., 3:]], -1)  # true place, predicted turn
+    trans_only = torch.cat([pose7[..., :3], gt[None, :, 3:].expand(k, -1, -1)], -1)
+    rotation_right = chamfer(apply_pose7(rot_only, pcs), truth) < threshold
+    translation_right = chamfer(apply_pose7(trans_only, pcs), truth) < threshold
+    centre, true_centre = pose7[..., :3], gt[:, :3]
+    near = torch.cdist(centre, true_centre[None].expand(k, -1, -1)) < SWAP_DISTANCE  # (K, V, V)
+    other_kind = ids[:, None] != ids[None, :]
+    swapped = wrong & (near & other_kind[None]).any(-1)
+    counts = {
+        "parts": int(wrong.numel()), "misplaced": int(wrong.sum()),
+        "translation": int((wrong & rotation_right & ~translation_right).sum()),
+        "rotation": int((wrong & translation_right & ~rotation_right).sum()),
+        "both": int((wrong & ~rotation_right & ~translation_right).sum()),
+        "combined": int((wrong & rotation_right & translation_right).sum()),
+        "swapped": int(swapped.sum()),
+    }
+    counts["translation_errors"] = (centre - true_centre[None]).norm(dim=-1)[wrong].tolist()
+    return counts
+
+
 # The 8 sign patterns of a point mirrored across any subset of its frame's axis planes.
 _SIGNS = torch.tensor([[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)], dtype=torch.float64)
 

@@ -97,9 +97,10 @@ def show(category: str = "chair", shape: int = 0, *, seed: int = 0, samples: int
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
     from .app.resources import load_resources
+    from .configs import Source
 
-    res = resources if resources is not None else load_resources(category, checkpoint, data, samples=samples,
-                                                                 sampler=sampler)
+    res = resources if resources is not None else load_resources(
+        Source(category=category, checkpoint=checkpoint, data=data), samples=samples, sampler=sampler)
     if not 0 <= shape < len(res.shapes):
         raise ValueError(f"shape must be in [0, {len(res.shapes) - 1}], got {shape}")
     config = sampler if sampler is not None else res.initial_config()

@@ -16,12 +16,18 @@ import pickle
 import re
 from collections import OrderedDict
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import torch
+import tyro
 
 from .atomic import atomic_path, check_output_path
+from .checkpoint import load_checkpoint, save_checkpoint
+from .constants import Category
 from .model import ModelConfig, ScoreNet
+from .paths import default_checkpoint
 from .sde import VESDE
 
 OFFICIAL_POINTNET = (64, 64, 64, 128, 1024)  # MLP2.conv1..conv5, fixed in the official code
@@ -212,3 +218,40 @@ def export_official(model: torch.nn.Module, path: str | os.PathLike) -> dict:
     with atomic_path(path, verify=_verify_export(len(out))) as tmp:
         torch.save(out, tmp)
     return {"feat_len": c.feat_len, "sigma": model.sde.sigma}
+
+
+# -- the commands (scorepa-viz import-official / export-official) ---------------------------------
+@dataclass(frozen=True)
+class ImportOfficialConfig:
+    """Convert a model of the official Score-PA code (pretrained_models/<category>.pth) to our checkpoint."""
+
+    path: tyro.conf.Positional[Path]  # the official .pth, a plain state dict of its `Network` (loaded weights-only: no pickled code runs).
+    category: Category  # chair, table or lamp: what the model was trained on.
+    out: Optional[Path] = None  # the checkpoint to write (default: checkpoints/<category>_official.safetensors).
+
+
+def import_official_file(config: ImportOfficialConfig) -> Path:
+    """Write the official model as our checkpoint; returns its path."""
+    out = config.out if config.out is not None else default_checkpoint(config.category, "official")
+    check_output_path(out)
+    model, meta = import_official(config.path, config.category)
+    save_checkpoint(out, model, meta)
+    print(f"wrote {out} (feat_len {model.config.feat_len}, sha256 {meta['provenance']['sha256'][:12]}...)")
+    return out
+
+
+@dataclass(frozen=True)
+class ExportOfficialConfig:
+    """Write a Score-PA checkpoint as a state dict the official code's `Network` loads."""
+
+    checkpoint: tyro.conf.Positional[Path]  # our .safetensors checkpoint (graph and instance label "official", the paper's encoder).
+    out: Path  # the .pth to write.
+
+
+def export_official_file(config: ExportOfficialConfig) -> Path:
+    """Write the checkpoint's network in the official layout; returns the path written."""
+    check_output_path(config.out)
+    flags = export_official(load_checkpoint(config.checkpoint, kind="score").model, config.out)
+    print(f"wrote {config.out}; the official test.py loads it with --model_dir {config.out} "
+          + " ".join(f"--{k} {v:g}" for k, v in flags.items()))
+    return config.out

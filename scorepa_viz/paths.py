@@ -7,7 +7,10 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT_DIR = REPO_ROOT / "checkpoints"
 TEST_SPLIT_DIR = REPO_ROOT / "data" / "test"
-TEST_SPLIT_VERSION = "v3"  # bump when the generator changes the shapes of the fixed test split
+TEST_SPLIT_VERSION = "v3"  # the split the viewer and eval use; bump when a retrained release moves to a newer one
+# v4: the compositional generator's split (same seed). The shipped checkpoints were trained on v3's
+# generator, so the results of this release stay on v3; v4 is there to measure on, and to move to.
+NEWEST_TEST_SPLIT = "v4"
 TEST_SPLIT_SEED = 20231120  # fixed seed of the committed test splits (never used for training)
 
 
@@ -17,6 +20,6 @@ def default_checkpoint(category: str, kind: str = "score") -> Path:
     return CHECKPOINT_DIR / f"{category}{suffix}.safetensors"
 
 
-def test_split(category: str) -> Path:
-    """The fixed, versioned test split of a category."""
-    return TEST_SPLIT_DIR / f"{category}_test_{TEST_SPLIT_VERSION}.h5"
+def test_split(category: str, version: str = TEST_SPLIT_VERSION) -> Path:
+    """The fixed, versioned test split of a category (data/test/<category>_test_<version>.h5)."""
+    return TEST_SPLIT_DIR / f"{category}_test_{version}.h5"

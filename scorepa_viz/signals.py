@@ -88,6 +88,7 @@ def interruptible() -> Iterator[None]:
             remove_live_temporaries()
             os._exit(128 + seen[0])
         seen.append(signum)
+        _start_exit_watchdog(signum)
         raise Interrupted(signum)
 
     previous = {s: signal.signal(s, handler) for s in HANDLED}
@@ -96,3 +97,55 @@ def interruptible() -> Iterator[None]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+def exit_grace_s() -> float:
+    """Seconds an interrupted command may spend cleaning up (SCOREPA_EXIT_GRACE_S, default 20)."""
+    try:
+        return float(os.environ.get("SCOREPA_EXIT_GRACE_S", "20"))
+    except ValueError:
+        return 20.0
+
+
+def _start_exit_watchdog(signum: int) -> None:
+    """Leave anyway if the clean-up after `signum` has not ended within `exit_grace_s`.
+
+    A Ctrl-C must end the command. The clean-up after one normally takes well under a second; one
+    viewer, interrupted the instant it printed its address, once hung for minutes in a loaded test
+    run (issue 23, cause not found). The watchdog removes the temporary files, says so in one line
+    and exits with 128 + the signal. With SCOREPA_HANG_DUMP=1 it first writes every thread's stack
+    to stderr, to show where the clean-up hung.
+    """
+    import faulthandler
+    import sys
+    import time
+
+    def leave() -> None:
+        time.sleep(exit_grace_s())
+        remove_live_temporaries()
+        if os.environ.get("SCOREPA_HANG_DUMP"):
+            faulthandler.dump_traceback(all_threads=True)
+        sys.stderr.write(f"scorepa-viz: interrupted ({signal.Signals(signum).name}); its clean-up did not end "
+                         f"within {exit_grace_s():g} s and was cut short\n")
+        sys.stderr.flush()
+        os._exit(128 + signum)
+
+    threading.Thread(target=leave, daemon=True, name="scorepa-exit-watchdog").start()
+
+
+def _leave_quietly(signum, frame) -> None:
+    import sys
+
+    sys.stderr.write(f"scorepa-viz: interrupted ({signal.Signals(signum).name})\n")
+    sys.stderr.flush()
+    os._exit(128 + signum)  # nothing is left to clean up: before a command starts, or after it has
+
+
+def leave_quietly_on_signals() -> None:
+    """SIGINT and SIGTERM end the process at once with one line and 128 + the signal number.
+
+    For the moments outside `interruptible`: while the console script imports the CLI (torch, viser
+    and trimesh take seconds), and after a command has finished or cleaned up.
+    """
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _leave_quietly)

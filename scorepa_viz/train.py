@@ -92,6 +92,9 @@ class TrainConfig:
     val_every: int = 500
     val_shapes: int = 8
     val_samples: int = 2
+    # Which generator makes the validation shapes: grammar (as data split v4 on) or families (v1-v3,
+    # for a run resumed from before the grammar, whose curve must stay comparable).
+    val_generator: Literal["grammar", "families"] = "grammar"
     save_every: int = 250
     resume: bool = False
     # Start from the weights of a checkpoint (e.g. checkpoints/chair.safetensors) with a fresh optimiser
@@ -262,6 +265,19 @@ def build_network(cfg: TrainConfig) -> nn.Module:
     return ScoreNet(cfg.score_net, cfg.sde) if cfg.model == "score" else BGlobal(cfg.bglobal_net)
 
 
+def run_training(cfg: TrainConfig) -> Path:
+    """`scorepa-viz train`: check the settings, the run directory and the data, then train.
+
+    The checks come before any work: a forgotten --resume must not replace hours of training.
+    """
+    cfg.validate()
+    cfg.check_out_dir()
+    if not cfg.data_path().exists():
+        raise FileNotFoundError(f"{cfg.data_path()}: no training data; make it with "
+                                f"`scorepa-viz data generate --category {cfg.category} --out {cfg.data_path()}`")
+    return train(cfg)
+
+
 def train(cfg: TrainConfig) -> Path:
     """Run (or resume) training; returns the path of the exported safetensors checkpoint."""
     rank, world = _dist_info()
@@ -308,7 +324,7 @@ class _Run:
 def _train(cfg: TrainConfig, out: Path, rank: int, world: int, device: torch.device, aside: Path | None) -> Path:
     """Algorithm 1 in named steps: start (or resume), then step, validate and save, and export at the end."""
     records = load_records(cfg.data_path(), cfg.category)
-    val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED))
+    val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED, generator=cfg.val_generator))
     run = _start(cfg, out, rank, device)
     loss_module = _LossModule(run.net, cfg)
     if world > 1:

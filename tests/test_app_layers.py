@@ -103,3 +103,22 @@ def test_no_app_module_imports_inside_a_function_or_behind_type_checking():
             if isinstance(fn, ast.If) and "TYPE_CHECKING" in ast.unparse(fn.test):
                 hidden.append(f"{p.name}:{fn.lineno} (TYPE_CHECKING)")
     assert not hidden, f"imports hidden in functions: {hidden}"
+
+
+def long_functions(tree: ast.Module, limit: int) -> list[tuple[str, int]]:
+    """(name, lines) of every function or method in `tree` longer than `limit` lines, decorators excluded."""
+    return [(node.name, node.end_lineno - node.lineno + 1) for node in ast.walk(tree)
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > limit]
+
+
+def test_the_length_check_finds_a_planted_long_function():
+    tree = ast.parse("def short():\n    pass\n\ndef long():\n" + "    x = 1\n" * 60)
+    assert long_functions(tree, 60) == [("long", 61)]
+
+
+def test_no_app_module_is_over_400_lines_and_no_function_over_60():
+    too_long = {module_name(p): n for p in APP.rglob("*.py") if (n := len(p.read_text().splitlines())) > 400}
+    assert not too_long, f"app modules over 400 lines: {too_long}"
+    functions = {module_name(p): found for p in APP.rglob("*.py")
+                 if (found := long_functions(ast.parse(p.read_text(), str(p)), 60))}
+    assert not functions, f"app functions over 60 lines: {functions}"

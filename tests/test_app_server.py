@@ -17,6 +17,8 @@ import torch
 import viser
 
 from scorepa_viz.app import Resources, Session, run_viewer, start_viewer
+from scorepa_viz.app.server import ViewConfig
+from scorepa_viz.configs import Source
 from scorepa_viz.palette import part_colors
 from scorepa_viz.samplers import SamplerConfig
 
@@ -345,14 +347,14 @@ def test_a_missing_data_file_is_a_clear_error(tmp_path):
     from scorepa_viz.data.h5format import DatasetError
 
     with pytest.raises(DatasetError, match="no such dataset file"):
-        run_viewer("chair", data=tmp_path / "nope.h5", block=False)
+        run_viewer(ViewConfig(Source(data=tmp_path / "nope.h5")), block=False)
 
 
 def test_a_missing_explicit_checkpoint_is_a_clear_error(tmp_path):
     from scorepa_viz.checkpoint import CheckpointError
 
     with pytest.raises(CheckpointError, match="no such checkpoint"):
-        run_viewer("chair", checkpoint=tmp_path / "nope.safetensors", shapes=make_records(1), block=False)
+        run_viewer(ViewConfig(Source(checkpoint=tmp_path / "nope.safetensors")), shapes=make_records(1), block=False)
 
 
 def test_a_checkpoint_of_another_category_is_a_clear_error(tmp_path):
@@ -360,14 +362,14 @@ def test_a_checkpoint_of_another_category_is_a_clear_error(tmp_path):
 
     save_checkpoint(tmp_path / "table.safetensors", tiny_model(), {"category": "table"})
     with pytest.raises(CheckpointError, match="trained on 'table'"):
-        run_viewer("chair", checkpoint=tmp_path / "table.safetensors", shapes=make_records(1), block=False)
+        run_viewer(ViewConfig(Source(checkpoint=tmp_path / "table.safetensors")), shapes=make_records(1), block=False)
 
 
 def test_a_missing_default_checkpoint_serves_a_labelled_untrained_model(tmp_path, monkeypatch, capsys):
     import scorepa_viz.paths as paths
 
     monkeypatch.setattr(paths, "default_checkpoint", lambda category, kind="score": tmp_path / f"{category}_{kind}.st")
-    viewer = run_viewer("chair", shapes=make_records(1), port=0, block=False)
+    viewer = run_viewer(ViewConfig(port=0), shapes=make_records(1), block=False)
     try:
         assert "UNTRAINED" in viewer.res.model_label
         out = capsys.readouterr().out

@@ -567,8 +567,11 @@ def _viewer_until_its_address(args: list[str], signum: int = signal.SIGINT, dela
                               meanwhile: Callable[[str], None] | None = None):
     """Start `scorepa-viz` with `args`, read stdout up to the "open http" line, run `meanwhile(url)`,
     wait `delay` s, send `signum`; (stdout lines, stderr, exit status, seconds from the signal to the exit)."""
+    # A clean-up that hangs is cut short after the grace time with every thread's stack on stderr
+    # (signals.exit_grace_s): a failure then says where it hung instead of timing out here.
+    env = {**os.environ, "SCOREPA_HANG_DUMP": "1"}
     p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", *args], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True, env=env)
     lines = []
     try:
         deadline = time.time() + 90
@@ -583,8 +586,30 @@ def _viewer_until_its_address(args: list[str], signum: int = signal.SIGINT, dela
     finally:
         p.send_signal(signum)
         sent = time.perf_counter()
-        _, err = p.communicate(timeout=60)
+        try:
+            _, err = p.communicate(timeout=60)
+        except subprocess.TimeoutExpired:  # not even the watchdog ended it: leave no process behind
+            p.kill()
+            _, err = p.communicate()
+            raise AssertionError(f"still running 60 s after the signal; stderr: {err[-3000:]}") from None
     return lines, err, p.returncode, time.perf_counter() - sent
+
+
+def test_an_interrupt_whose_clean_up_hangs_still_ends_the_command_within_the_grace_time():
+    code = ("import os, signal, time\n"
+            "from scorepa_viz.signals import interruptible\n"
+            "with interruptible():\n"
+            "    try:\n"
+            "        os.kill(os.getpid(), signal.SIGTERM)\n"
+            "        time.sleep(30)\n"
+            "    finally:\n"
+            "        time.sleep(60)  # a clean-up that never ends\n")
+    start = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=40,
+                       env={**os.environ, "SCOREPA_EXIT_GRACE_S": "1.5"})
+    assert r.returncode == 143 and time.perf_counter() - start < 20
+    assert r.stderr.strip().splitlines() == ["scorepa-viz: interrupted (SIGTERM); its clean-up did not end "
+                                              "within 1.5 s and was cut short"]
 
 
 @pytest.mark.parametrize("signum, delay", [(signal.SIGINT, 0.0), (signal.SIGINT, 1.0), (signal.SIGTERM, 1.0)])

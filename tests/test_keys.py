@@ -63,7 +63,7 @@ def test_arrow_home_end_and_phase_keys_move_the_timeline_and_the_buttons_step(br
 
         page.get_by_role("button", name="◀ Prev", exact=True).click()
         wait_until(lambda: phases[session.frame] in ("predictor", "corrector"))
-        page.get_by_role("button", name="⏭").click()
+        page.get_by_role("button", name="Last", exact=True).click()
         wait_until(lambda: session.frame == session.frames - 1)
     finally:
         viewer.stop()

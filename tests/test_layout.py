@@ -7,11 +7,13 @@ tests drive Debian's chromium headless against an in-process viewer with the tin
 
 from __future__ import annotations
 
+import io
 import itertools
 import time
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app.scene import nodes as sc
@@ -158,3 +160,42 @@ def test_paced_playback_reaches_the_end_and_reveals_the_metrics_in_the_browser(b
         assert "QDS" in p.gui_metrics.content
     finally:
         page.close()
+
+
+@pytest.mark.slow
+def test_the_default_playback_shows_both_phases_plays_once_and_rests_on_the_metrics(browser, viewer):
+    """Issue 27: Sample with every default; the playback shows predictor and corrector steps, reaches the
+    last update, and 12 s after its end the view is still the result with its metrics (no loop)."""
+    page = open_viewer(browser, viewer)
+    try:
+        session = viewer.wait_for_session()
+        p = session.panels
+        assert not p.gui_loop.value  # play once is the default
+        clicked = time.monotonic()
+        page.get_by_role("button", name="Sample").click()
+        shown, ended = set(), []
+        deadline = time.monotonic() + TIMEOUT_MS / 1000 + 20
+        while time.monotonic() < deadline and not ended:
+            if session.playing:
+                shown.add(p.gui_readout.content.split(" · ")[0])
+            ended = [t for t, _, e in list(session.events) if t > clicked and e.startswith("the player ended")]
+            time.sleep(0.03)
+        assert ended, f"no playback: state {session.state}, {p.gui_status.content!r}"
+        assert any("predictor step" in s for s in shown) and any("corrector step" in s for s in shown), shown
+        last = session.frames - 1
+        assert session.frame == last and session.revealed and "QDS" in p.gui_metrics.content
+        before = page.screenshot()
+        time.sleep(12)
+        assert session.frame == last and not session.playing and session.revealed
+        assert "QDS" in p.gui_metrics.content and "final prediction" in p.gui_readout.content
+        after = page.screenshot()
+        assert before == after or _same_picture(before, after), "the view changed after the playback ended"
+    finally:
+        page.close()
+
+
+def _same_picture(a: bytes, b: bytes) -> bool:
+    """Two PNG screenshots alike to within antialiasing noise."""
+    x = np.asarray(Image.open(io.BytesIO(a)).convert("L"), dtype=np.float32)
+    y = np.asarray(Image.open(io.BytesIO(b)).convert("L"), dtype=np.float32)
+    return x.shape == y.shape and float(np.abs(x - y).mean()) < 0.5

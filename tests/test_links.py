@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import pytest
-import tyro
 import viser
 
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import Session, start_viewer
 from scorepa_viz.app.links import LinkState, Links, from_query, to_query
-from scorepa_viz.cli import Command, View
+from scorepa_viz.cli import parse
 from scorepa_viz.samplers import SamplerConfig
 from fixtures import tiny_resources
 
@@ -38,7 +37,7 @@ def test_the_url_goes_on_top_of_the_cli_state():
 
 def test_the_issue_command_line_parses_into_the_opening_state():
     argv = "--category chair --shape 12 --seed 3 --samples 4 --sampler.steps 500 --compare --autostart".split()
-    view = tyro.cli(Command, args=argv, default=View(), config=(tyro.conf.CascadeSubcommandArgs,))
+    view = parse(argv)
     state = view.start_state()
     assert (state.shape, state.seed, state.samples, state.compare, state.autostart) == (12, 3, 4, True, True)
     assert state.sampler["steps"] == 500

@@ -10,6 +10,7 @@ import torch
 
 from scorepa_viz.geometry import apply_pose7, quaternion_to_matrix
 from scorepa_viz.metrics import (
+    failure_modes,
     AssemblyMetrics,
     MetricsCancelled,
     MetricTotals,
@@ -474,3 +475,23 @@ def test_symmetry_flags_of_a_cylinder_a_box_and_an_l_shape():
     assert sym[0].tolist() == [1.0, 1.0, 1.0]
     assert sym[1].tolist() == [1.0, 1.0, 1.0]
     assert sym[2].tolist() == [0.0, 0.0, 1.0]  # an L in the xy plane is symmetric only about z = 0
+
+
+def test_failure_modes_tell_a_wrong_place_from_a_wrong_turn_and_a_swap():
+    g = torch.Generator().manual_seed(0)
+    # Three distinct parts: long boxes along x, y and z (no symmetry a quarter turn keeps).
+    scale = torch.tensor([[0.5, 0.05, 0.1], [0.08, 0.4, 0.05], [0.1, 0.06, 0.8]])
+    pcs = (torch.rand(3, 400, 3, generator=g) - 0.5) * scale[:, None, :]
+    gt = torch.tensor([[0.0, 0.0, 0.0, 1, 0, 0, 0], [0.6, 0.0, 0.0, 1, 0, 0, 0], [0.0, 0.6, 0.0, 1, 0, 0, 0]])
+    quarter = torch.tensor([math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0])  # 90 degrees about y
+    pred = gt.clone()[None].repeat(2, 1, 1)
+    pred[0, 1, :3] += torch.tensor([0.0, 0.0, 0.3])  # sample 0: part 1 in the wrong place, turned right
+    pred[0, 2, 3:] = quarter  # ... part 2 in its place, turned wrong
+    pred[1, 1, :3] = gt[2, :3]  # sample 1: part 1 where part 2 belongs (a swap), part 2 turned and moved
+    pred[1, 2, :3] += torch.tensor([0.2, 0.0, 0.0])
+    pred[1, 2, 3:] = quarter
+    modes = failure_modes(pcs, pred, gt, torch.tensor([0, 1, 2]))
+    assert modes["parts"] == 6 and modes["misplaced"] == 4
+    assert (modes["translation"], modes["rotation"], modes["both"], modes["swapped"]) == (2, 1, 1, 1)
+    assert len(modes["translation_errors"]) == 4
+    assert failure_modes(pcs, gt[None], gt, torch.tensor([0, 1, 2]))["misplaced"] == 0

@@ -76,6 +76,30 @@ def test_the_final_correctors_get_a_short_fixed_share_and_the_ends_are_the_run_e
     assert np.all(np.diff(frames) >= 0)
 
 
+def sampler_labelled_schedule(steps: int = 250, final: int = 50, correctors: int = 1) -> tuple[np.ndarray, list[str]]:
+    """σ(t) and phase per frame as the sampler labels them: a step's correctors and its predictor all at its σ."""
+    cfg = SamplerConfig(steps=steps, final_corrector_steps=final, corrector_steps=correctors)
+    t = np.linspace(cfg.t0, cfg.eps, steps)
+    sigma_k = VESDE().marginal_std(torch.tensor(t, dtype=torch.float64)).numpy()
+    sigma, phase = [sigma_k[0]], ["prior"]
+    for s in sigma_k:
+        sigma += [s] * (correctors + 1)
+        phase += ["corrector"] * correctors + ["predictor"]
+    sigma += [sigma_k[-1]] * (final + 1)
+    phase += ["final-corrector"] * final + ["final-predictor"]
+    return np.asarray(sigma), phase
+
+
+@pytest.mark.parametrize("pace", PACES)
+@pytest.mark.parametrize("correctors", [1, 2])
+def test_a_playback_shows_predictor_and_corrector_steps_alike_at_every_pace(pace, correctors):
+    sigma, phase = sampler_labelled_schedule(correctors=correctors)
+    shown = [phase[i] for i in paced_frames(sigma, phase, np.linspace(0, 1, 300), pace)]  # 10 s at 30 fps
+    n_pred, n_corr = shown.count("predictor"), shown.count("corrector")
+    assert n_pred > 50 and n_corr > 50, (n_pred, n_corr)
+    assert 0.5 < n_corr / (correctors * n_pred) < 2.0, (n_pred, n_corr)  # about as the run has them
+
+
 def test_video_frames_follow_the_pace_and_refuse_fewer_than_two():
     sigma, phase = fpc_schedule(40, 10)
     frames = video_frames(sigma, phase, 300)
@@ -255,6 +279,13 @@ def test_the_read_out_says_how_many_samples_are_fully_assembled():
     s = RunScores(np.array([0.01, 0.02, 0.03, 0.5]), np.array([1.0, 1.0, 1.0, 0.75]), np.ones(4),
                   1e-4, 1e-4, 0)
     assert "3 of 4 samples fully assembled" in format_scores("FPC", s)
+
+
+def test_a_zero_qds_says_why_on_screen():
+    low = RunScores(np.array([0.01, 0.02, 0.03]), np.ones(3), np.array([0.9, 0.2, 0.4]), 0.0, 1e-5, 0)
+    assert "only one has it" in format_scores("FPC", low) and "CA above 0.5" in format_scores("FPC", low)
+    good = RunScores(np.array([0.01, 0.02, 0.03]), np.ones(3), np.array([0.9, 0.8, 0.4]), 1e-4, 1e-5, 0)
+    assert "QDS is 0" not in format_scores("FPC", good)
 
 
 def test_record_status_no_longer_says_sample_first_after_a_run(session):

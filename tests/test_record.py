@@ -26,7 +26,7 @@ from PIL import Image
 
 from browser_util import TIMEOUT_MS, launch, page_pixels, wait_until
 from scorepa_viz.app import Session, start_viewer
-from scorepa_viz.app.capture.headless import record
+from scorepa_viz.app.capture.headless import RecordConfig, record
 from scorepa_viz.app.capture.record_panel import Recorder
 from scorepa_viz.app.capture.replay import REPLAY_FILE, serve_replay
 from scorepa_viz.app.capture.plan import HOLD_S, TITLE_S, frame_indices, parse_size, plan_video
@@ -48,10 +48,10 @@ def recorded(tmp_path_factory):
     Its own Playwright runs inside record(), so tests list it before `browser` (one per thread at a time).
     """
     out = tmp_path_factory.mktemp("record")
-    written = record(out / "chair.mp4", samples=2, seed=0, duration=DURATION, fps=FPS, size=SIZE,
-                     config=SamplerConfig.for_category("chair", steps=STEPS, final_corrector_steps=FINAL),
-                     replay_out=out / "replay",
-                     resources=tiny_resources(assembling=True), progress=False)
+    config = RecordConfig(out=out / "chair.mp4", samples=2, seed=0, duration=DURATION, fps=FPS,
+                          size=f"{SIZE[0]}x{SIZE[1]}", replay_out=out / "replay",
+                          sampler=SamplerConfig.for_category("chair", steps=STEPS, final_corrector_steps=FINAL))
+    written = record(config, resources=tiny_resources(assembling=True), progress=False)
     return written
 
 
@@ -76,10 +76,21 @@ def scene_part(frame: np.ndarray) -> np.ndarray:
 
 
 # -- pure helpers ------------------------------------------------------------------------------------
-def test_frame_indices_take_every_nth_update_and_always_the_last():
-    assert frame_indices(28, 2).tolist() == list(range(0, 28, 2)) + [27]
-    assert frame_indices(27, 2).tolist() == list(range(0, 27, 2))
+def test_frame_indices_take_one_update_in_every_n_and_always_the_last():
+    assert frame_indices(12, 2).tolist() == [0, 3, 4, 7, 8, 11]
+    assert frame_indices(11, 2).tolist() == [0, 3, 4, 7, 8, 10]
     assert frame_indices(5, 1).tolist() == [0, 1, 2, 3, 4]
+    assert frame_indices(10, 3).tolist() == [0, 4, 8, 9]
+    for n, every in ((28, 2), (550, 4), (37, 5)):
+        idx = frame_indices(n, every)
+        assert idx[0] == 0 and idx[-1] == n - 1 and (np.diff(idx) > 0).all()
+        assert len(idx) in (-(-n // every), -(-n // every) + 1)  # one per window, and the last
+
+
+def test_every_second_update_of_a_one_corrector_run_shows_both_phases():
+    phases = ["prior"] + ["corrector", "predictor"] * 20
+    shown = [phases[i] for i in frame_indices(len(phases), 2)[1:]]
+    assert shown.count("corrector") >= 9 and shown.count("predictor") >= 9
     with pytest.raises(ValueError):
         frame_indices(5, 0)
 
@@ -270,7 +281,8 @@ def test_sizes_are_rounded_down_to_even_and_bad_sizes_raise():
 
 def test_missing_chromium_is_a_one_line_value_error(tmp_path):
     with pytest.raises(ValueError, match="chromium") as err:
-        record(tmp_path / "x.mp4", resources=tiny_resources(), chromium="/nonexistent/chromium", progress=False)
+        record(RecordConfig(out=tmp_path / "x.mp4", chromium="/nonexistent/chromium"), resources=tiny_resources(),
+               progress=False)
     assert "\n" not in str(err.value)
 
 
@@ -342,6 +354,35 @@ def test_exported_replay_plays_in_chromium_without_python_behind_it(recorded, br
     finally:
         page.close()
         httpd.shutdown()
+
+
+def _player_position(page) -> tuple[float, float]:
+    """(now, end) of viser's playback bar, in seconds of the recording."""
+    thumb = page.locator('[role="slider"][aria-valuemax]').first
+    return float(thumb.get_attribute("aria-valuenow")), float(thumb.get_attribute("aria-valuemax"))
+
+
+def test_a_replay_plays_once_and_rests_on_the_result_unless_asked_to_loop(recorded, browser):
+    page = browser.new_page()
+    url = (recorded["replay"] / "replay.html").as_uri()
+    try:
+        page.goto(url)
+        page.locator('[role="slider"][aria-valuemax]').first.wait_for(state="attached", timeout=TIMEOUT_MS)
+        _, end = _player_position(page)
+        time.sleep(end + 2.0)
+        first, _ = _player_position(page)
+        time.sleep(2.0)
+        second, _ = _player_position(page)
+        assert first == second >= end - 1.5, (first, second, end)  # paused in the final hold, on the result
+        page.goto(url + "?loop=1")
+        page.locator('[role="slider"][aria-valuemax]').first.wait_for(state="attached", timeout=TIMEOUT_MS)
+        seen, start = [], time.monotonic()
+        while time.monotonic() - start < end + 3.0:
+            seen.append(_player_position(page)[0])
+            time.sleep(0.1)
+        assert any(b < a for a, b in zip(seen, seen[1:])), "with ?loop=1 it should start over"
+    finally:
+        page.close()
 
 
 @pytest.mark.slow

@@ -9,7 +9,10 @@ import viser
 
 import scorepa_viz.cli as cli
 from scorepa_viz.app import Session
-from scorepa_viz.app.controls.layout import KNOBS
+from scorepa_viz.app.controls.layout import knob
+from scorepa_viz.app.capture.headless import RecordConfig
+from scorepa_viz.app.server import ViewConfig
+from scorepa_viz.configs import sampler_config
 from scorepa_viz.sampler_settings import PAPER_SNR, SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
 from fixtures import tiny_resources
 
@@ -58,7 +61,7 @@ def test_every_field_has_a_gui_control_with_its_label_and_default():
         assert list(handles) == FIELDS
         defaults = SamplerConfig.for_category("chair")
         for name, handle in handles.items():
-            assert handle.label == KNOBS[name].label  # the GUI's wording of the field, over SAMPLER_KNOBS's range
+            assert handle.label == knob(name).label  # the GUI's wording of the field, over SAMPLER_KNOBS's range
             assert handle.value == pytest.approx(getattr(defaults, name)) if not SAMPLER_KNOBS[name].choices \
                 else handle.value == getattr(defaults, name)
         assert session.panels.sampler_config() == defaults
@@ -71,31 +74,39 @@ def flag(name: str) -> str:
     return "--sampler" if name == "sampler" else f"--sampler.{name.replace('_', '-')}"
 
 
+def dispatched(monkeypatch, kind) -> dict:
+    """Replace the function that runs `kind`'s command; returns where the config it gets lands."""
+    got = {}
+    monkeypatch.setitem(cli.COMMANDS, kind, lambda config: got.update(config=config))
+    return got
+
+
+def knobs_of(config) -> SamplerConfig:
+    return sampler_config(config.sampler, config.source.category)
+
+
 @pytest.mark.parametrize("name", FIELDS)
 def test_every_field_has_a_view_flag(name, monkeypatch):
-    got = {}
-    monkeypatch.setattr(cli, "run_viewer", lambda **kw: got.update(kw))
+    got = dispatched(monkeypatch, ViewConfig)
     assert cli.main(["--category", "lamp", flag(name), str(other_value(name))]) == 0
     expected = SamplerConfig.for_category("lamp", **{name: other_value(name)})
-    assert got["sampler"] == expected and got["category"] == "lamp"
+    assert knobs_of(got["config"]) == expected and got["config"].source.category == "lamp"
 
 
 @pytest.mark.parametrize("name", FIELDS)
 def test_every_field_has_a_record_flag(name, monkeypatch):
-    got = {}
-    monkeypatch.setattr(cli, "record", lambda out, **kw: got.update(kw) or {})
+    got = dispatched(monkeypatch, RecordConfig)
     assert cli.main(["record", "--out", "x.mp4", flag(name), str(other_value(name))]) == 0
-    assert got["config"] == SamplerConfig.for_category("chair", **{name: other_value(name)})
+    assert knobs_of(got["config"]) == SamplerConfig.for_category("chair", **{name: other_value(name)})
 
 
 def test_view_flags_without_a_subcommand_start_the_viewer_with_those_knobs(monkeypatch):
-    got = {}
-    monkeypatch.setattr(cli, "run_viewer", lambda **kw: got.update(kw))
+    got = dispatched(monkeypatch, ViewConfig)
     assert cli.main(["--category", "chair", "--sampler.steps", "500", "--sampler.snr", "0.2"]) == 0
-    assert got["sampler"] == SamplerConfig(steps=500, snr=0.2)
+    assert knobs_of(got["config"]) == SamplerConfig(steps=500, snr=0.2)
 
 
 def test_an_invalid_flag_value_is_a_one_line_error(monkeypatch, capsys):
-    monkeypatch.setattr(cli, "run_viewer", lambda **kw: None)
-    assert cli.main(["--sampler.steps", "1"]) == 2
+    got = dispatched(monkeypatch, ViewConfig)
+    assert cli.main(["--sampler.steps", "1"]) == 2 and not got
     assert "steps" in capsys.readouterr().err

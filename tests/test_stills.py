@@ -10,7 +10,7 @@ from PIL import Image
 
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app import start_viewer
-from scorepa_viz.app.capture.headless import write_filmstrip
+from scorepa_viz.app.capture.headless import StillConfig, write_filmstrip
 from scorepa_viz.app.capture.stills import LABEL_H, look_at_wxyz, nearest_frames, parse_sigmas, png_bytes
 from scorepa_viz.geometry import quaternion_to_matrix
 from scorepa_viz.samplers import SamplerConfig
@@ -47,8 +47,8 @@ def panels_of(img: np.ndarray, n: int, width: int) -> list[np.ndarray]:
 def test_the_filmstrip_command_writes_a_real_png_whose_panels_differ(tmp_path):
     out = tmp_path / "strip.png"
     res = tiny_resources(assembling=True)
-    written = write_filmstrip(out, levels=(5, 0.5, 0.03), config=SamplerConfig(steps=20, final_corrector_steps=4),
-                              panel=(240, 200), resources=res, shape=1)
+    written = write_filmstrip(StillConfig(out, sigmas="5,0.5,0.03", sampler=SamplerConfig(steps=20, final_corrector_steps=4),
+                                          panel="240x200", shape=1), resources=res)
     assert written == out
     img = np.asarray(Image.open(out).convert("RGB"))
     assert img.shape == (200 + LABEL_H, 3 * 240, 3)

@@ -207,9 +207,10 @@ def test_generated_records_leave_excluded_families_out(monkeypatch):
 
     monkeypatch.setattr(generate, "generate_raw_shape", recording)
     held_out = ("four_leg", "slatted_back", "shell", "folding", "swivel", "stool")
-    list(generate.generate_records("chair", 8, seed=11, coarse_p=0.0, exclude_families=held_out))
+    list(generate.generate_records("chair", 8, seed=11, coarse_p=0.0, exclude_families=held_out, generator="families"))
     assert len(drawn) == 8 and not set(drawn) & set(held_out)
     # Excluding nothing changes nothing: the default split is the same, shape for shape.
-    a, b = generate.generate_record("chair", 11, 0), generate.generate_record("chair", 11, 0, exclude_families=())
+    a = generate.generate_record("chair", 11, 0, generator="families")
+    b = generate.generate_record("chair", 11, 0, exclude_families=(), generator="families")
     assert np.array_equal(a.part_pcs, b.part_pcs) and np.array_equal(a.part_poses, b.part_poses)
 

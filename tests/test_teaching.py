@@ -309,8 +309,9 @@ def _screenshots(out: Path, category: str = "chair", shape: int = 12, seed: int 
 
     from browser_util import launch
     from scorepa_viz.app import load_resources
+    from scorepa_viz.configs import Source
 
-    res = load_resources(category, samples=4)
+    res = load_resources(Source(category=category), samples=4)
     viewer = start_viewer(res, host="127.0.0.1", port=0)
     try:
         with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:

@@ -21,7 +21,7 @@ The rooms, each importing only those above it:
     server.py        the viewer (a Session and a Recorder per tab); links.py, keys.py per tab
     workarounds.py   glibc's allocator and viser's internals, each workaround with its reason
 
-Entry point: `run_viewer(category="chair", ...)` (the CLI `scorepa-viz --category chair`).
+Entry point: `run_viewer(ViewConfig(Source(category="chair")))` (the CLI `scorepa-viz --category chair`).
 """
 
 from .resources import Resources, load_resources, untrained_model

@@ -18,6 +18,27 @@ STAGES = {"prior": "prior", "predictor": "PC steps", "corrector": "PC steps", "f
           "final-predictor": "final predictor", "ode": "ODE steps"}
 KEYS_HELP = ("**Keys** · Space play/pause · ←/→ one update · Home/End first/last · P/N previous/next phase "
              "(all in the command palette, Ctrl-K)")
+# The "? Help" window: the keys, then what each folder of the panel is for, top to bottom.
+HELP_TEXT = "\n".join((
+    "**Keys**: Space play / pause · ← → one update · Home / End the first / last update · "
+    "P / N the previous / next phase · Ctrl-K all commands.",
+    "",
+    "- **Sample** draws K assemblies of the shape with the sampler's knobs; **Stop** ends the run.",
+    "- **Shape**: which test shape (its part count is shown), the references beside the samples "
+    "(its parts as given, the true assembly), meshes or points, the B-Global baseline.",
+    "- **Sampler**: PC or FPC and their knobs: N time steps, C correctors per step (they run before "
+    "each step's predictor), C_F final correctors at the smallest σ, the decay d, the step size r, "
+    "K and the seed. *Reset to defaults* puts them back.",
+    "- **Progress**: the phase, step and σ(t) of the update on screen.",
+    "- **Timeline**: scrub every update; *Play* plays the run once and rests on the result (tick "
+    "*Loop* to repeat); the playback's length and pace.",
+    "- **Record**: a video of this run, or a replay that plays in any browser.",
+    "- **Teaching aids**: the noisy state x or its mean x̄, trails, score arrows, the ghost of the "
+    "truth, one update split into its terms, forward noising.",
+    "- **Metrics**: SCD, PA and CA of each sample against the truth, QDS and WQDS across them, and "
+    "what each one means.",
+    "- **Step through**: one update or one phase at a time.",
+))
 
 
 def stage_of(phase: str) -> str:
@@ -56,10 +77,12 @@ class Keys:
         self._lock = threading.Lock()
         gui = session.target.gui
         with gui.add_folder("Step through"):
-            self.gui_step = gui.add_button_group("Step", ("⏮", "◀ Prev", "Next ▶", "⏭"))
+            # Plain words at the ends: Debian's chromium has no glyph for ⏮ and ⏭ (they drew as empty boxes).
+            self.gui_step = gui.add_button_group("Step", ("First", "◀ Prev", "Next ▶", "Last"))
             self.gui_phase = gui.add_button_group("Phase", ("◀ previous phase", "next phase ▶"))
             self.gui_help = gui.add_markdown(KEYS_HELP)
-        steps = {"⏮": self.first, "◀ Prev": lambda: self.step(-1), "Next ▶": lambda: self.step(1), "⏭": self.last}
+        session.panels.gui_help.on_click(lambda _: self.show_help())
+        steps = {"First": self.first, "◀ Prev": lambda: self.step(-1), "Next ▶": lambda: self.step(1), "Last": self.last}
         self.gui_step.on_click(lambda e: steps[e.target.value]())
         self.gui_phase.on_click(lambda e: self.phase(-1 if e.target.value.startswith("◀") else 1))
         self.commands: dict[str, viser.CommandHandle] = {}
@@ -73,6 +96,14 @@ class Keys:
             handle = gui.add_command(label, hotkey=key, description=f"timeline ({key})")
             handle.on_trigger(lambda _, action=action: action())
             self.commands[label] = handle
+
+    def show_help(self) -> None:
+        """Open the help window (the panel's "? Help"): the keys and the folders."""
+        gui = self.session.target.gui
+        with gui.add_modal("Score-PA viewer · help") as modal:
+            gui.add_markdown(HELP_TEXT)
+            gui.add_button("Close").on_click(lambda _: modal.close())
+        self.help_modal = modal
 
     def _can_step(self) -> bool:
         s = self.session

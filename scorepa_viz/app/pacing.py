@@ -27,7 +27,8 @@ def paced_frames(sigma: np.ndarray, phase: list[str], fractions: np.ndarray, pac
 
     sigma: (F,) σ(t) of each recorded frame (frame 0 the prior draw); phase: (F,) phase labels.
     pace "updates": evenly in update index. pace "even in log σ(t)": the frames before the final stage
-    evenly in log σ(t) over the first 1 - FINAL_SHARE of the playback, then the final stage (constant
+    evenly in log σ(t) over the first 1 - FINAL_SHARE of the playback (the updates of one σ, a step's
+    correctors and predictor, sharing its time: `log_sigma_progress`), then the final stage (constant
     σ) evenly in updates. Position 0 is frame 0 and position 1 the last frame, always.
     """
     if pace not in PACES:
@@ -42,19 +43,40 @@ def paced_frames(sigma: np.ndarray, phase: list[str], fractions: np.ndarray, pac
     first_final = int(np.argmax(final)) if final.any() else n
     share = FINAL_SHARE if first_final < n else 0.0
     main_last = max(first_final - 1, 0)  # the last frame before the final stage
-    # Progress in log σ along the main stage, made non-decreasing (correctors repeat a σ).
-    log_s = np.log(np.maximum(np.asarray(sigma[: main_last + 1], dtype=np.float64), 1e-12))
-    span = log_s[0] - log_s[-1]
-    progress = np.maximum.accumulate((log_s[0] - log_s) / span) if span > 0 else np.linspace(0, 1, main_last + 1)
+    progress = log_sigma_progress(sigma[: main_last + 1])
     out = np.empty(len(f), dtype=np.int64)
     in_main = f <= 1.0 - share
     target = f[in_main] / max(1.0 - share, 1e-12)
-    # The first frame whose progress reaches the target: frames of one σ show in update order.
+    # The first frame whose progress reaches the target.
     out[in_main] = np.minimum(np.searchsorted(progress, target - 1e-12, side="left"), main_last)
     if share > 0:
         g = (f[~in_main] - (1.0 - share)) / share  # 0..1 through the final stage
         out[~in_main] = main_last + np.maximum(np.round(g * (n - 1 - main_last)), 1).astype(np.int64)
     return out
+
+
+def log_sigma_progress(sigma: np.ndarray) -> np.ndarray:
+    """(M,) progress 0..1 of each frame along a run's main stage, evenly in log σ(t), strictly increasing.
+
+    The updates of one time step share its σ: its correctors, then its predictor. Each such group
+    shares out the progress up to the next σ evenly, in update order, so that a playback shows
+    the corrector and the predictor updates alike. (The first version gave the group one value,
+    and a playback then showed only each step's first update: always a corrector, never a predictor.)
+    """
+    log_s = np.log(np.maximum(np.asarray(sigma, dtype=np.float64), 1e-12))
+    m = len(log_s)
+    span = log_s[0] - log_s[-1] if m else 0.0
+    if m < 2 or not span > 0:
+        return np.linspace(0.0, 1.0, max(m, 1))[:m]
+    level = np.maximum.accumulate((log_s[0] - log_s) / span)  # non-decreasing: a group repeats its σ
+    starts = np.flatnonzero(np.r_[True, level[1:] > level[:-1]])  # first frame of each group
+    ends = np.r_[starts[1:], m]
+    # Each group runs up to where the next begins; the last (at level 1) gets one average group's width.
+    nxt = np.r_[level[starts[1:]], 1.0 + 1.0 / max(len(starts) - 1, 1)]
+    out = np.empty(m)
+    for a, b, v, w in zip(starts, ends, level[starts], nxt):
+        out[a:b] = v + (w - v) * np.arange(b - a) / (b - a)
+    return out / nxt[-1]
 
 
 def video_frames(sigma: np.ndarray, phase: list[str], count: int, pace: str = PACES[0]) -> np.ndarray:

@@ -1,6 +1,6 @@
 """What every session reads and nobody writes: the test shapes and the models, and one shape made ready.
 
-`load_resources(...)` is the one loader, used by the viewer and by `record`.
+`load_resources(source)` is the one loader, used by the viewer, `record` and `still`.
 """
 
 from __future__ import annotations
@@ -15,13 +15,14 @@ import numpy as np
 import torch
 
 from ..checkpoint import CheckpointError, load_checkpoint
+from ..configs import Source
 from ..constants import CPU_NET, MAX_SAMPLES
 from ..data.dataset import collate
 from ..data.h5format import ShapeFile
 from ..data.process import ShapeRecord
 from ..geometry import apply_pose7
 from ..metrics import assembly_metrics
-from ..model import Condition, ModelConfig, ScoreNet
+from ..model import EDGE_PRECISIONS, Condition, ModelConfig, ScoreNet
 from .. import paths
 from ..palette import part_colors
 from ..samplers import SamplerConfig
@@ -55,6 +56,23 @@ class Resources:
 
     def initial_config(self) -> SamplerConfig:
         return self.sampler if self.sampler is not None else SamplerConfig.for_category(self.category)
+
+    def part_counts(self) -> list[int]:
+        """Parts of every shape (a file's headers only; [] when they can't be read: loading a shape says why)."""
+        with self.read_lock:
+            try:
+                counts = getattr(self.shapes, "part_counts", None)
+                return list(counts()) if counts is not None else [int(r.num_parts) for r in self.shapes]
+            except Exception:
+                return []
+
+    @property
+    def has_meshes(self) -> bool:
+        """Whether the shapes come with meshes (the first one says; an unreadable one: no, and loading it reports why)."""
+        try:
+            return self.record(0).meshes is not None
+        except Exception:
+            return False
 
     @property
     def untrained(self) -> bool:
@@ -104,19 +122,25 @@ def load_models(category: str, checkpoint: str | os.PathLike | None, bglobal_che
     return model, label, bglobal, notes
 
 
-def load_resources(category: str, checkpoint: str | os.PathLike | None = None, data: str | os.PathLike | None = None,
-                   bglobal_checkpoint: str | os.PathLike | None = None, shapes: Sequence[ShapeRecord] | None = None,
-                   samples: int = 4, max_fps: float = 30.0, sampler: SamplerConfig | None = None) -> Resources:
-    """The test split (or `data`, or `shapes`) and the models of `category`; prints the notes.
+def load_resources(source: Source = Source(), *, shapes: Sequence[ShapeRecord] | None = None, samples: int = 4,
+                   max_fps: float = 30.0, sampler: SamplerConfig | None = None) -> Resources:
+    """The test split (or `source.data`, or `shapes`) and the models of `source.category`; prints the notes.
 
-    sampler: the knobs a new tab starts from (default: the category's).
+    sampler: the knobs a new tab starts from (default: the category's). The score network runs at
+    `source.precision` (`ScoreNet.set_edge_precision`).
     Raises DatasetError / CheckpointError (ValueError subclasses) with a clear message on bad inputs.
     """
+    if source.precision not in EDGE_PRECISIONS:
+        raise ValueError(f"--precision must be one of {tuple(EDGE_PRECISIONS)}, got {source.precision!r}")
+    category = source.category
     if shapes is None:
+        data = source.data
         shapes = ShapeFile(data if data is not None else paths.test_split(category), category=category)
-    model, label, bglobal, notes = load_models(category, checkpoint, bglobal_checkpoint)
+    model, label, bglobal, notes = load_models(category, source.checkpoint, source.bglobal_checkpoint)
     for note in notes:
         print(note, flush=True)
+    if source.precision != "fp32":
+        model.set_edge_precision(source.precision)
     return Resources(category, shapes, model, label, bglobal, max_fps=max_fps,
                      default_k=int(min(max(samples, 1), MAX_SAMPLES)), sampler=sampler)
 

@@ -2,25 +2,31 @@
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Sequence
 
+import tyro
 import viser
 
+from ..configs import SamplerFlags, Source, SourceField, given_knobs, sampler_config
+from ..constants import MAX_SAMPLES
 from ..data.process import ShapeRecord
-from ..model import EDGE_PRECISIONS
-from ..samplers import SamplerConfig
 from .address import check_serve_address, url_host
 from .keys import Keys
 from .links import LinkState, Links
 from .capture.record_panel import Recorder
 from .resources import Resources, load_resources
 from .session import Session
+from .capture.replay import serve_replay
 from .capture.stills import Stills
 from .workarounds import guard_http_paths
+
+
+WAKE_S = 0.2  # the main thread's sleep slices while it serves (wait_for_interrupt)
 
 
 class Viewer:
@@ -110,49 +116,54 @@ def start_viewer(res: Resources, host: str = "127.0.0.1", port: int = 8080, star
     return viewer
 
 
-def run_viewer(
-    category: str = "chair",
-    checkpoint: str | os.PathLike | None = None,
-    data: str | os.PathLike | None = None,
-    host: str = "127.0.0.1",
-    port: int = 8080,
-    bglobal_checkpoint: str | os.PathLike | None = None,
-    samples: int = 4,
-    max_fps: float = 30.0,
-    block: bool = True,
-    shapes: Sequence[ShapeRecord] | None = None,
-    allow_remote: bool = False,
-    sampler: SamplerConfig | None = None,
-    start: LinkState | None = None,
-    precision: str = "fp32",
-) -> Viewer:
-    """Serve the interactive viewer for a category's test split; prints the URL to open.
+@dataclass(frozen=True)
+class ViewConfig:
+    """Serve the interactive Score-PA viewer and print the URL to open."""
 
-    checkpoint: the score network (default: the shipped one for `category`, or an UNTRAINED network
-    when none exists). data: an HDF5 dataset file (default: the fixed test split). samples: initial K.
-    max_fps: most frames a second streamed to each browser. block: serve until Ctrl-C (else return the
-    running Viewer). shapes: records to show instead of a file (scripts and tests). allow_remote:
-    permit a host other than loopback (see `address.check_serve_address`). sampler: the knobs each
-    tab starts from (default: SamplerConfig.for_category(category)). start: the shape, seed, K, compare
-    and autostart each tab opens with (links.LinkState; a link's query string goes on top).
-    precision: the score network's edge matmuls, "fp32" or "bf16" (`ScoreNet.set_edge_precision`).
-    Raises ValueError for a bad host, port or max_fps before anything is loaded; DatasetError /
-    CheckpointError (ValueError subclasses) with a clear message on bad inputs.
+    source: SourceField = Source()
+    host: str = "127.0.0.1"  # interface to serve on (keep 127.0.0.1 unless you mean to share it).
+    port: int = 8080  # port to serve on; the next free one when taken.
+    samples: int = 4  # initial number K of side-by-side samples (1-10).
+    max_fps: float = 30.0  # most frames a second streamed to each browser tab.
+    allow_remote: bool = False  # permit a --host other than loopback (the GUI has no access control).
+    sampler: SamplerFlags = SamplerFlags()  # the knobs each tab starts with (a script may give a SamplerConfig).
+    shape: int = 0  # test shape each tab opens at.
+    seed: int = 0  # seed of each tab's first run.
+    compare: bool = False  # start in "Compare PC vs FPC" (two rows from the same noise).
+    autostart: bool = False  # sample as soon as a tab opens (a link's ?autostart=1 does the same).
+
+    def start_state(self) -> LinkState:
+        """What each tab opens with (a link's query string goes on top of it)."""
+        given = given_knobs(self.sampler) if isinstance(self.sampler, SamplerFlags) else asdict(self.sampler)
+        return LinkState(shape=self.shape, seed=self.seed, samples=self.samples, compare=self.compare,
+                         autostart=self.autostart, sampler=given)
+
+
+def run_viewer(config: ViewConfig = ViewConfig(), *, block: bool = True,
+               shapes: Sequence[ShapeRecord] | None = None) -> Viewer:
+    """Serve the interactive viewer for `config`; prints the URL to open.
+
+    block: serve until Ctrl-C (else return the running Viewer). shapes: records to show instead of a
+    file (scripts and tests). Each tab opens with the config's shape, seed, K, compare, autostart and
+    knobs (a link's query string goes on top). Raises ValueError for a bad host, port, max_fps, K,
+    shape or seed before anything is loaded where it can; DatasetError / CheckpointError (ValueError
+    subclasses) with a clear message on bad inputs.
     """
-    warning = check_serve_address(host, port, allow_remote)
-    if precision not in EDGE_PRECISIONS:
-        raise ValueError(f"--precision must be one of {tuple(EDGE_PRECISIONS)}, got {precision!r}")
-    if not max_fps > 0:
-        raise ValueError(f"--max-fps must be > 0, got {max_fps}")
+    if not 1 <= config.samples <= MAX_SAMPLES:
+        raise ValueError(f"--samples must be between 1 and {MAX_SAMPLES}, got {config.samples}")
+    if config.shape < 0 or config.seed < 0:
+        raise ValueError(f"--shape and --seed must be >= 0, got {config.shape} and {config.seed}")
+    warning = check_serve_address(config.host, config.port, config.allow_remote)
+    if not config.max_fps > 0:
+        raise ValueError(f"--max-fps must be > 0, got {config.max_fps}")
     if warning:
         print(warning, flush=True)
-    res = load_resources(category, checkpoint, data, bglobal_checkpoint, shapes, samples=samples, max_fps=max_fps,
-                         sampler=sampler)
-    if start is not None and start.shape is not None and not 0 <= start.shape < len(res.shapes):
-        raise ValueError(f"--shape must be in [0, {len(res.shapes) - 1}], got {start.shape}")
-    if precision != "fp32":
-        res.model.set_edge_precision(precision)
-    viewer = start_viewer(res, host, port, start)
+    category = config.source.category
+    res = load_resources(config.source, shapes=shapes, samples=config.samples, max_fps=config.max_fps,
+                         sampler=sampler_config(config.sampler, category))
+    if not 0 <= config.shape < len(res.shapes):
+        raise ValueError(f"--shape must be in [0, {len(res.shapes) - 1}], got {config.shape}")
+    viewer = start_viewer(res, config.host, config.port, config.start_state())
     try:  # the print too: a Ctrl-C the instant the address is read may land before the wait
         print(f"Score-PA viewer ({category}, {len(res.shapes)} test shapes): open {viewer.url}", flush=True)
         if block:
@@ -163,11 +174,47 @@ def run_viewer(
     return viewer
 
 
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Serve an exported replay folder (or a .viser file) locally and print the URL that plays it."""
+
+    path: tyro.conf.Positional[Path]  # a folder written by `record --replay-out` or the viewer's Export replay, or a .viser file.
+    port: int = 0  # the port to serve on (0: a free one).
+    host: str = "127.0.0.1"  # the address to serve on (127.0.0.1: this machine only).
+    allow_remote: bool = False  # permit a host other than loopback (anyone who can reach it can watch).
+
+
+def run_replay(config: ReplayConfig, *, block: bool = True):
+    """Serve `config.path` until Ctrl-C (block) or return (the http server, its URL)."""
+    warning = check_serve_address(config.host, config.port, config.allow_remote)
+    if warning:
+        print(warning, flush=True)
+    try:
+        httpd, url = serve_replay(config.path, config.host, config.port)
+    except FileNotFoundError:  # no recording there: say so, not "can't serve"
+        raise
+    except OSError as e:  # the port is taken, say
+        raise ValueError(f"can't serve on {config.host}:{config.port} ({e.strerror or e})") from None
+    if not block:
+        return httpd, url
+    try:
+        print(f"serving {config.path} — open {url}  (Ctrl-C to stop)", flush=True)
+        wait_for_interrupt()
+    finally:
+        httpd.shutdown()
+
+
 def wait_for_interrupt() -> None:
     """Block the main thread until Ctrl-C, SIGINT or SIGTERM raises KeyboardInterrupt (servers run in
     their own threads). The caller stops its server and lets the interrupt go on to the CLI, which
-    leaves with 130 or 143 through the same exit as every interrupted command (`cli.entrypoint`). It
-    used to swallow the interrupt: the viewer then left through the interpreter's full teardown, and
-    once, in a loaded test run, took over 60 s to exit (cause not found)."""
+    leaves with 130 or 143 through the same exit as every interrupted command (`cli.entrypoint`).
+
+    It sleeps in short slices. Python runs signal handlers in the main thread, but the kernel may
+    deliver a signal to any thread; one that lands on a server thread only marks the handler due,
+    and a main thread asleep in one long `time.sleep(3600)` ran it an hour later. That is how a
+    viewer interrupted the instant it printed its address hung for minutes (issue 23: its stack
+    was `wait_for_interrupt`, its handler installed, the signal taken). A slice ends at most
+    WAKE_S after such a signal, and the handler then runs.
+    """
     while True:
-        time.sleep(3600)
+        time.sleep(WAKE_S)

@@ -6,26 +6,13 @@ Public API, used alike by the GUI callbacks, the headless recorder and tests:
 `state`, `frame`. Drawing is the `stage`'s (scene/stage.py), the Metrics folder the `charts`' (charts.py),
 the controls the `panels`' (controls/layout.py); videos and replays attach from outside (capture/).
 
-Threads. GUI callbacks run on viser's thread pool. Sampling runs in one background thread per session
-(`scorepa-sample-*`) and replay in another (`scorepa-play-*`); starting either first cancels and joins
-whatever runs, under `_control`, so a session never has two loops. A task (recording a video,
-exporting a replay: `run_task`, `scorepa-record-*`) runs over the finished run; sampling, loading a
-shape or closing the tab cancels and joins it. The worker records every update and
-streams at most `max_fps` frames a second (intermediate frames are dropped to the socket, never to the
-recording); each frame is sent inside one `atomic()` block so the browser never shows half a step.
-Queuing a viser message never blocks, so the Python side never waits for the browser.
-
-Locks: `_control` serialises the actions that start or stop threads and is never taken by a worker, so
-joining under it cannot deadlock; `drawing` (re-entrant) serialises drawing between the worker, the player
-and scrubbing callbacks; `_starting` (never held while joining, never taken under `drawing`) makes "may a
-thread start now?" and its start one step, for starts that do not hold `_control`.
-
-Autoplay. A finished run starts its own playback from the sampling thread, with no wait on `_control`
-(an earlier version waited for it in slices and gave up when its cancel flag was set: a run that
-finished before the action that started it had returned could lose its playback). That is safe because
-`_stop_threads` joins the sampling thread before it stops the player: whatever the run started is
-stopped with it. The run is over ("done") before the playback starts, so a knob changed then does not
-restart it (`sampling` is false).
+Threads: sampling (`scorepa-sample-*`, worker.py), playback (`scorepa-play-*`, playback.py) and a
+task over the finished run (`scorepa-record-*`: a video, a replay) each run in their own `Background`
+slot; starting one first cancels and joins what runs, so a session never has two loops. Locks:
+`_control` serialises the actions that start or stop threads and is never taken by a worker, so
+joining under it cannot deadlock; `drawing` (re-entrant) serialises drawing between the worker, the
+player and scrubbing callbacks; `_starting` makes "may a thread start now?" and its start one step.
+A finished run starts its own playback with no wait on `_control` (docs/development.md, "Threads").
 """
 
 from __future__ import annotations
@@ -37,17 +24,17 @@ import time
 import traceback
 from dataclasses import replace
 
-import numpy as np
 import viser
 
 from ..samplers import SamplerConfig
 from .charts import Charts
 from .controls.callbacks import wire_controls
 from .teaching.forward_noising import ForwardNoising
-from .controls.layout import KNOBS, SEED_MAX, Panels
-from .trace import Cancelled, RunTrace, RunScores, curve_frames
+from .controls.layout import SEED_MAX, Panels, knob
+from .trace import RunTrace, RunScores
 from .resources import PreparedShape, Resources, prepare_shape
-from .runs import Job, Run, RunResult, score_run
+from .runs import Job, RunResult
+from .worker import prepare_timeline, sample_run
 from .scene.stage import Stage
 from .teaching.aids import Teaching
 from .playback import play_timeline
@@ -85,18 +72,14 @@ class Session:
         self.revealed = False  # whether the final metrics are on show (only at a scored run's last frame)
         self.stats: dict[str, float] = {}
         self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=NOTICES_KEPT)
-        # What started and stopped the session's threads, and why: (seconds, thread, event). For the
-        # rare run whose playback never came (issue 23): a test that sees it prints these.
+        # (seconds, thread, event): what started and stopped the threads, for a test that lost a playback.
         self.events: collections.deque[tuple[float, str, str]] = collections.deque(maxlen=EVENTS_KEPT)
         limit_malloc_arenas()
 
-        try:
-            has_meshes = res.record(0).meshes is not None
-        except Exception:  # load_shape below reports it
-            has_meshes = False
         self.panels = Panels(target.gui, category=res.category, n_shapes=len(res.shapes), model_label=res.model_label,
                              defaults=res.initial_config(), k=res.default_k,
-                             has_meshes=has_meshes, has_bglobal=res.bglobal is not None)
+                             has_meshes=res.has_meshes, has_bglobal=res.bglobal is not None,
+                             part_counts=res.part_counts())
         self.stage = Stage(target, self.panels)
         self.charts = Charts(target.gui, self.panels, self)
         wire_controls(self)
@@ -147,15 +130,8 @@ class Session:
                 self.teaching.show_shape(shape)
                 self.charts.reset()
                 self.noising.refresh()
-                p = self.panels
-                self.set_quietly(p.gui_shape, index)
-                p.gui_timeline.disabled = p.gui_play.disabled = True
-                labels = ", ".join(dict.fromkeys(shape.record.labels)) if shape.record.labels else ""
-                p.gui_shape_info.content = (f"`{shape.record.shape_id}` · {shape.num_parts} parts"
-                                            + (f" ({labels})" if labels else ""))
-                p.gui_readout.content = "phase —"
-                p.gui_progress.value = 0.0
-                self._set_status("idle — press **Sample**")
+                self.panels.show_shape(index, shape.record, self.set_quietly)
+                self.set_status("idle — press **Sample**")
             self.stage.frame_camera(force=not self.stage.framed)
 
     def sample(self, config: SamplerConfig | None = None, shape: int | None = None, k: int | None = None,
@@ -168,7 +144,7 @@ class Session:
         p = self.panels
         for key, value in (("k", k), ("seed", seed)):
             if value is not None:
-                KNOBS[key].check(key, value)
+                knob(key).check(key, value)
         if shape is not None and (self.shape is None or shape != self.shape.index):
             self.load_shape(shape)
         if config is None:
@@ -222,17 +198,19 @@ class Session:
                 total = max(r.x.shape[0] for r in recs) - 1
                 p.gui_progress.value = 100.0 * frame / max(total, 1)
                 self.set_quietly(p.gui_timeline, frame)
-                self._reveal(bool(self.scores) and frame >= self.frames - 1)
+                self.reveal(bool(self.scores) and frame >= self.frames - 1)
                 self.charts.follow(recs, self.scores, frame)
             self.frame = frame
 
-    def _reveal(self, on: bool) -> None:
+    def reveal(self, on: bool) -> None:
         """Show the final metrics (labels, best marker, table, charts) or hide them until the end is reached."""
         if on == self.revealed:
             return
         self.revealed = on
         if on:
-            self._show_scores(self.scores[0].curve_frames)
+            with self.target.atomic():  # labels, the best-sample outline; then the table and charts
+                self.stage.mark_scores(self.scores)
+            self.charts.show(self.recordings, self.scores, self.scores[0].curve_frames, self.frames)
         else:
             self.stage.unmark_scores()
             self.charts.reset(waiting=bool(self.scores))
@@ -322,8 +300,8 @@ class Session:
                 self.stage.ensure_lanes(recs[0].x.shape[1], tuple(r.name for r in recs))
                 self.recordings, self.scores = recs, scores
                 self.revealed = False
-                self._reveal(False)
-                self._prepare_timeline(running=False)
+                self.reveal(False)
+                prepare_timeline(self, running=False)
         self.show_frame(other.frame)
 
     def notify(self, title: str, body: str, error: bool = False) -> None:
@@ -352,62 +330,14 @@ class Session:
     # -- the sampling thread ---------------------------------------------------------------------
     def _run(self, cancel: threading.Event, job: Job) -> None:
         try:
-            self._sample_loop(job, cancel)
+            sample_run(self, job, cancel)
         except Exception as e:
             traceback.print_exc()
             self.state = "error"
-            self._set_status(f"error: {e}")
+            self.set_status(f"error: {e}")
             self.notify("Sampling failed", f"{type(e).__name__}: {e}", error=True)
         finally:
             self._after_run(cancel)
-
-    def _sample_loop(self, job: Job, cancel: threading.Event) -> None:
-        run = Run(job, self.res.model)
-        with self.drawing:
-            self.recordings, self.scores = run.recordings, []
-            self._reveal(False)
-            self._prepare_timeline(running=True)
-        total = run.total
-        self._set_status(f"sampling — {total} updates × {job.k} samples")
-        self.show_frame(0)
-        interval = 1.0 / max(self.res.max_fps, 1e-3)
-        start = next_draw = time.perf_counter()
-        frames_sent = 1
-        while not cancel.is_set() and run.advance():
-            now = time.perf_counter()
-            if now >= next_draw:
-                self.show_frame(self.frames - 1)
-                frames_sent += 1
-                next_draw = now + interval
-        elapsed = time.perf_counter() - start
-        self.show_frame(self.frames - 1)
-        updates = run.updates
-        self.stats = {"updates": updates, "seconds": elapsed, "frames_sent": frames_sent + 1,
-                      "updates_per_s": updates / max(elapsed, 1e-9), "frames_per_s": (frames_sent + 1) / max(elapsed, 1e-9)}
-        if cancel.is_set():
-            self.state = "stopped"
-            self._set_status(f"stopped at update {self.frames - 1} of {total}")
-            return
-
-        self.state = "metrics"
-        self._set_status(f"computing metrics… ({updates} updates in {elapsed:.1f} s)")
-        metrics_start = time.perf_counter()
-        frames = curve_frames(self.frames)
-        try:
-            scores = score_run(self.recordings, job.shape.truth, frames, cancel.is_set)
-        except Cancelled:
-            self.state = "stopped"
-            self._set_status("stopped while computing metrics")
-            return
-        with self.drawing:
-            self.scores = scores
-            self.revealed = False
-            # With autoplay the playback reveals them at its end; without, the run stands at its end now.
-            self._reveal(not self.panels.gui_autoplay.value and self.frame >= self.frames - 1)
-        self.stats["metrics_seconds"] = time.perf_counter() - metrics_start
-        self.state = "done"
-        self._set_status(f"done — {updates} updates in {elapsed:.1f} s "
-                         f"({self.stats['updates_per_s']:.0f} updates/s, {self.stats['frames_per_s']:.0f} frames/s streamed)")
 
     def _after_run(self, cancel: threading.Event) -> None:
         if isinstance(self.target, viser.ViserServer):
@@ -416,7 +346,7 @@ class Session:
         with self.drawing:
             if self.closed:
                 return
-            self._prepare_timeline(running=False)
+            prepare_timeline(self, running=False)
             if self.state == "done" and self.panels.gui_record_status.content.startswith("Sample first"):
                 self.panels.gui_record_status.content = "Ready: record this run."
         # Play the finished run back at a watchable pace, from this thread: see "Autoplay" above.
@@ -430,22 +360,8 @@ class Session:
                 self.log_event(f"no autoplay: cancelled {cancel.is_set()}, closed {self.closed}, busy {self.busy}, "
                           f"frames {self.frames}")
 
-    def _show_scores(self, frames: np.ndarray) -> None:
-        """Per-sample labels, the best-sample outline, the metrics table and the two charts."""
-        with self.target.atomic():
-            self.stage.mark_scores(self.scores)
-        self.charts.show(self.recordings, self.scores, frames, self.frames)
-
-    def _prepare_timeline(self, running: bool) -> None:
-        p = self.panels
-        n = self.frames
-        p.gui_stop.disabled = not running
-        p.gui_timeline.disabled = p.gui_play.disabled = running or n < 2
-        if n >= 2:
-            total = max(r.x.shape[0] for r in self.recordings) - 1
-            p.gui_timeline.max = total if running else n - 1
-
-    def _set_status(self, text: str) -> None:
+    def set_status(self, text: str) -> None:
+        """The status line under the Sample button."""
         self.panels.gui_status.content = f"**Status:** {text}"
 
     def log_event(self, event: str) -> None:
@@ -474,13 +390,3 @@ class Session:
     def is_quiet(self) -> bool:
         """Whether the value being assigned now comes from the session itself (callbacks then do nothing)."""
         return getattr(self._quiet, "on", False)
-
-    def clamped(self, key: str, handle: viser.GuiInputHandle):
-        """The handle's value clamped to its KNOBS range; tells the user when it had to change."""
-        knob = KNOBS[key]
-        value, changed = knob.clamp(handle.value)
-        if changed:
-            self.set_quietly(handle, value)
-            lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
-            self.notify(f"{knob.label} out of range", f"{knob.label} must be in [{lo}, {hi}]; using {value}.")
-        return value

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from ..geometry import pose6_to_pose7
-from ..metrics import MetricsCancelled, assembly_metrics, qds_wqds, shape_chamfer
+from ..metrics import QDS_TAU, MetricsCancelled, assembly_metrics, qds_wqds, shape_chamfer
 from ..samplers import SamplerConfig, Step
 
 PHASE_LABELS = {
@@ -223,6 +223,10 @@ def format_scores(name: str, s: RunScores) -> str:
     n = len(s.scd)
     across = f"across the {n} samples" if n > 1 else "need 2 samples or more"
     rows += ["", f"QDS = {_fmt_sci(s.qds)} · WQDS = {_fmt_sci(s.wqds)} ({across})"]
+    good = int(np.sum(s.ca > QDS_TAU))
+    if n > 1 and good < 2:  # say why QDS is 0, before a student asks
+        rows.append(f"QDS is 0 here: only samples with CA above {QDS_TAU:g} count, and "
+                    f"{'none has' if good == 0 else 'only one has'} it; WQDS weights every pair by CA instead.")
     return "\n".join(rows)
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from .granularity import COARSE_P, merge_parts
 from .process import ShapeRecord, process_raw_shape
-from .synthetic import generate_raw_shape
+from .synthetic import GENERATORS, MAX_PARTS, MIN_PARTS, compose_raw_shape, generate_raw_shape
 
 
 def shape_seed(seed: int, index: int) -> np.random.SeedSequence:
@@ -22,25 +22,63 @@ def shape_seed(seed: int, index: int) -> np.random.SeedSequence:
 
 
 def generate_record(category: str, seed: int, index: int, coarse_p: float = COARSE_P,
-                    family: str | None = None, exclude_families: Iterable[str] = ()) -> ShapeRecord:
+                    family: str | None = None, exclude_families: Iterable[str] = (), generator: str = "grammar",
+                    held_out: Iterable[str] = (), required: Iterable[str] = ()) -> ShapeRecord:
     """Shape `index` of the split seeded `seed`, processed into the dataset conventions.
 
     coarse_p: chance that its touching parts are merged into compound parts (data.granularity).
-    family: only this family (None: any).
-    exclude_families: family names never drawn (held-out families); the rest keep their weights.
+    generator: "grammar" (the compositional generator) or "families" (the templates of splits v1-v3).
+    held_out, required: the grammar's "slot=option" tags never drawn, and always drawn.
+    family: only this family (None: any); exclude_families: families never drawn (held-out
+    families), the rest keep their weights. Both for the families generator only.
     """
     gen_seed, proc_seed, merge_seed = shape_seed(seed, index).spawn(3)
-    raw = generate_raw_shape(category, np.random.default_rng(gen_seed), family, exclude=exclude_families)
+    rng = np.random.default_rng(gen_seed)
+    if generator == "families":
+        raw = generate_raw_shape(category, rng, family, exclude=exclude_families)
+    elif generator == "grammar":
+        if family is not None or tuple(exclude_families):
+            raise ValueError("families are the families generator's: pass generator='families', "
+                             "or hold out grammar options instead")
+        raw, target = even_part_counts(category, rng, tuple(held_out), tuple(required))
+        if len(raw.parts) > target:  # above its drawn count: take the coarse cut
+            coarse_p = 1.0
+    else:
+        raise ValueError(f"unknown generator {generator!r}; choose one of {', '.join(GENERATORS)}")
     raw = merge_parts(raw, np.random.default_rng(merge_seed), coarse_p)
     return process_raw_shape(raw, shape_id=f"{category}_{seed}_{index:05d}",
                              seed=int(proc_seed.generate_state(1)[0]))
 
 
+EVEN_TRIES = 8  # compositional shapes drawn per record, the one nearest its drawn part count kept
+
+
+def even_part_counts(category: str, rng: np.random.Generator, held_out: tuple[str, ...],
+                     required: tuple[str, ...]):
+    """(a compositional shape, the part count drawn for it): counts drawn uniform on 2..20.
+
+    Plans have the part counts their options give (most chairs 8-15): left alone, a split has few
+    coarse and few very fine shapes. So a count is drawn first, then up to EVEN_TRIES shapes, and
+    the nearest kept; one still above its count is cut coarse by merging (generate_record).
+    """
+    target = int(rng.integers(MIN_PARTS, MAX_PARTS + 1))
+    best = None
+    for _ in range(EVEN_TRIES):
+        raw = compose_raw_shape(category, rng, held_out, required)
+        if best is None or abs(len(raw.parts) - target) < abs(len(best.parts) - target):
+            best = raw
+        if len(best.parts) == target:
+            break
+    return best, target
+
+
 def generate_records(category: str, num: int, seed: int, start: int = 0, coarse_p: float = COARSE_P,
-                     exclude_families: Iterable[str] = ()) -> Iterator[ShapeRecord]:
-    """Shapes start .. start + num - 1 of the split seeded `seed`, none of a family in exclude_families."""
+                     exclude_families: Iterable[str] = (), generator: str = "grammar", held_out: Iterable[str] = (),
+                     required: Iterable[str] = ()) -> Iterator[ShapeRecord]:
+    """Shapes start .. start + num - 1 of the split seeded `seed` (see generate_record for the options)."""
     for i in range(start, start + num):
-        yield generate_record(category, seed, i, coarse_p, exclude_families=exclude_families)
+        yield generate_record(category, seed, i, coarse_p, exclude_families=exclude_families, generator=generator,
+                              held_out=held_out, required=required)
 
 
 def usable_workers(workers: int, num: int) -> int:
@@ -72,20 +110,21 @@ def _worker_init() -> None:
 
 
 def generate_parallel(category: str, num: int, seed: int, workers: int = 1,
-                      exclude_families: Iterable[str] = ()) -> Iterator[ShapeRecord]:
+                      exclude_families: Iterable[str] = (), generator: str = "grammar", held_out: Iterable[str] = (),
+                      required: Iterable[str] = ()) -> Iterator[ShapeRecord]:
     """Shapes 0 .. num - 1 of the split seeded `seed`, in order, from up to `usable_workers` processes.
 
     The same shapes as `generate_records`, whatever the number of workers (each depends on (seed, i) only).
     """
     workers = usable_workers(workers, num)
-    exclude = tuple(exclude_families)
+    options = dict(exclude_families=tuple(exclude_families), generator=generator, held_out=tuple(held_out),
+                   required=tuple(required))
     if workers == 1:
-        yield from generate_records(category, num, seed, exclude_families=exclude)
+        yield from generate_records(category, num, seed, **options)
         return
     pool = mp.get_context("fork").Pool(workers, initializer=_worker_init)
     try:
-        yield from pool.imap(partial(generate_record, category, seed, exclude_families=exclude), range(num),
-                             chunksize=8)
+        yield from pool.imap(partial(generate_record, category, seed, **options), range(num), chunksize=8)
         pool.close()
     finally:
         pool.terminate()  # also on an interrupt or an error: no worker is left behind

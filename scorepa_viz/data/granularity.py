@@ -46,22 +46,25 @@ def _rule(name, labels, split=None) -> Rule:
     return Rule(name, frozenset(labels), split)
 
 
-_BACK = {"back_post", "back", "back_rail", "back_slat", "spindle", "crest_rail", "back_support", "finial"}
+# Labels only the compositional generator makes (cushion, headrest, side, top_plank, batten, switch)
+# join the rules their parts belong to. No rule may be added or removed: the rules' count seeds the
+# order they are tried in, so a new rule would change how data splits v1-v3 merge.
+_BACK = {"back_post", "back", "back_rail", "back_slat", "spindle", "crest_rail", "back_support", "finial", "headrest"}
 RULES: dict[str, tuple[Rule, ...]] = {
     "chair": (
         _rule("side_frame", {"leg", "back_post", "arm", "arm_support", "stretcher"}, split=0),
         _rule("leg_pair", {"leg", "stretcher"}, split=0),
         _rule("leg_pair", {"leg", "stretcher"}, split=2),
-        _rule("leg_base", {"leg", "stretcher", "footrest"}),
+        _rule("leg_base", {"leg", "stretcher", "footrest", "side"}),
         _rule("back", _BACK),
         _rule("shell", {"seat", "back"}),
-        _rule("seat", {"seat", "mechanism", "seat_rail", "seat_slat"}),
+        _rule("seat", {"seat", "mechanism", "seat_rail", "seat_slat", "cushion"}),
         _rule("base", {"spoke", "caster", "hub", "column", "base", "foot", "footrest", "footrest_support"}),
         _rule("arm", {"arm", "arm_support"}, split=0),
         _rule("frame", {"frame", "stretcher"}),
     ),
     "table": (
-        _rule("top", {"top", "apron"}),
+        _rule("top", {"top", "apron", "top_plank", "batten"}),
         _rule("frame", {"leg", "apron", "stretcher"}),
         _rule("leg_pair", {"leg", "stretcher"}, split=0),
         _rule("leg_pair", {"leg", "stretcher"}, split=2),
@@ -71,7 +74,7 @@ RULES: dict[str, tuple[Rule, ...]] = {
         _rule("frame", {"side_panel", "shelf", "modesty_panel"}),
     ),
     "lamp": (
-        _rule("base", {"base", "stem", "pole", "column", "foot", "tripod", "collar"}),
+        _rule("base", {"base", "stem", "pole", "column", "foot", "tripod", "collar", "switch"}),
         _rule("head", {"shade", "bulb", "socket", "shade_support", "head", "head_cap", "bell"}),
         _rule("arm", {"arm", "joint"}),
         _rule("canopy", {"canopy", "cord"}),

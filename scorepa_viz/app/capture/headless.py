@@ -14,28 +14,39 @@ import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Sequence
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from playwright.sync_api import sync_playwright
 from tqdm import tqdm
 
 from ...atomic import check_output_path
+from ...configs import CHROMIUM, SamplerFlags, Source, SourceField, sampler_config
 from ...constants import MAX_SAMPLES
 from ...samplers import SamplerConfig
 from .replay import export_replay, private_server
 from ..resources import Resources, load_resources
 from ..server import start_viewer
 from ..session import Session
-from .plan import GIF_FPS, GIF_MAX_FRAMES, RENDER_FPS, frame_indices, plan_video, video_format
+from .plan import GIF_FPS, GIF_MAX_FRAMES, RENDER_FPS, frame_indices, parse_size, plan_video, video_format
 from .encode import VideoWriter
 from .video import capture_video, settle_camera, video_framing
-from .stills import DEFAULT_SIGMAS, PANEL, filmstrip, parse_sigmas
+from .stills import DEFAULT_SIGMAS, filmstrip, parse_sigmas
 
-CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--no-first-run"]
 CONNECT_TIMEOUT_S = 90.0  # software WebGL on a loaded CPU is slow to start
+
+
+def _run_knobs(sampler, resources: Resources) -> SamplerConfig:
+    """The knobs a run of a config takes: a SamplerConfig as given; flags on top of the category's;
+    flags left at their defaults, the resources' own (a script's `Resources.sampler`, else the category's)."""
+    if isinstance(sampler, SamplerConfig):
+        return sampler
+    if sampler == SamplerFlags():
+        return resources.initial_config()
+    return sampler_config(sampler, resources.category)
 
 
 def check_chromium(executable: str = CHROMIUM) -> None:
@@ -69,39 +80,63 @@ def launch_chromium(playwright, profile_dir: str | os.PathLike, size: tuple[int,
         handle_sigint=False, handle_sigterm=False, handle_sighup=False)
 
 
-def record(out: str | os.PathLike | None = None, *, category: str = "chair", shape: int = 0,
-           config: SamplerConfig | None = None, samples: int = 4, seed: int = 0, compare: bool = False,
-           every: int | None = None, frames: int | None = None, duration: float | None = None,
-           fps: float | None = None, render_fps: float | None = RENDER_FPS, size: tuple[int, int] = (1280, 720),
-           gif: bool | None = None, checkpoint: str | os.PathLike | None = None, data: str | os.PathLike | None = None,
-           replay_out: str | os.PathLike | None = None, resources: Resources | None = None,
-           chromium: str = CHROMIUM, progress: bool = True) -> dict[str, Path]:
-    """Sample one test shape and write its video (`out`) and/or its standalone replay folder (`replay_out`).
+@dataclass(frozen=True)
+class RecordConfig:
+    """Record a coarse-to-fine sampling video (mp4 or GIF) of one test shape, headless; and/or export a replay.
+
+    The video opens on a title card (1 s), plays the run evenly in log σ(t) as the viewer does,
+    and holds the final assembly with its metrics (1.5 s). Written atomically: an existing file at
+    --out is replaced only by a finished video that reads back whole.
+    """
+
+    out: Optional[Path] = None  # the video to write; .mp4 (H.264) or .gif (also --gif).
+    source: SourceField = Source()
+    shape: int = 0  # index into the test split.
+    samples: int = 4  # K samples side by side (1-10).
+    seed: int = 0  # seed of the initial noise.
+    duration: Optional[float] = None  # seconds of video at --fps, title and hold included (default 10 when neither --frames nor --every).
+    frames: Optional[int] = None  # video frames in all, instead of --duration.
+    every: Optional[int] = None  # instead, one frame for every n-th update of the reverse SDE (and the last), any number.
+    fps: Optional[float] = None  # frames per second of the video (default 30; 10 for a GIF) and of the replay.
+    render_fps: Optional[float] = RENDER_FPS  # distinct renders per second of video, the frames between repeat (a render takes ~0.5-1 s here).
+    size: str = "1280x720"  # video size WIDTHxHEIGHT (rounded down to even); chromium's page is this size, and so is the video.
+    gif: bool = False  # force a GIF; without it, the extension of --out decides (.gif or .mp4).
+    compare: bool = False  # two rows, PC and FPC from the same initial noise.
+    replay_out: Optional[Path] = None  # also write a standalone replay folder here; without --out, only that (no browser needed).
+    chromium: str = CHROMIUM  # the chromium executable (Debian's; never downloaded).
+    sampler: SamplerFlags = SamplerFlags()  # the sampler (--sampler fpc|pc|fpc-nodecay|ode) and its knobs (--sampler.steps N, ...).
+
+
+def record(config: RecordConfig, *, resources: Resources | None = None, progress: bool = True) -> dict[str, Path]:
+    """Sample one test shape and write its video (`config.out`) and/or its replay folder (`config.replay_out`).
 
     The video: a title card, the run, a hold on the result (video.plan_video): `duration` seconds
     (default 10) or `frames` video frames at `fps` (default 30 for mp4, 10 for GIF), the run spread
     evenly in log σ(t) with at most `render_fps` distinct renders a second (None: every frame); or
-    `every` n-th update, one frame each. config: the sampler (default: the category's). compare:
-    two rows, PC and FPC, from the same initial noise. resources: shapes and model to use instead
-    of loading `category`'s (scripts and tests). Returns {"video": path, "replay": folder} for what
-    was written. Raises ValueError (one line) for bad arguments, an unwritable `out` (checked before
-    any work) or a missing chromium.
+    `every` n-th update, one frame each. resources: shapes and model to use instead of loading the
+    source's (scripts and tests). Returns {"video": path, "replay": folder} for what was written.
+    Raises ValueError (one line) for bad settings, an unwritable `out` (checked before any work) or a
+    missing chromium.
     """
+    out, replay_out, shape, samples, seed = config.out, config.replay_out, config.shape, config.samples, config.seed
+    every, frames, duration, render_fps = config.every, config.frames, config.duration, config.render_fps
+    size, chromium = parse_size(config.size), config.chromium
+    gif = True if config.gif else None
     if out is None and replay_out is None:
         raise ValueError("nothing to write: pass --out FILE (.mp4 / .gif) and/or --replay-out DIR")
     if not 1 <= samples <= MAX_SAMPLES:
         raise ValueError(f"--samples must be in [1, {MAX_SAMPLES}], got {samples}")
-    out, fmt, fps = _check_video(out, gif, fps, every, frames, duration, render_fps, size, chromium)
+    out, fmt, fps = _check_video(out, gif, config.fps, every, frames, duration, render_fps, size, chromium)
     if replay_out is not None:
         check_output_path(Path(replay_out) / "index.html")
     if resources is None:
-        resources = load_resources(category, checkpoint, data, samples=samples)
+        resources = load_resources(config.source, samples=samples)
     if not 0 <= shape < len(resources.shapes):
         raise ValueError(f"--shape must be in [0, {len(resources.shapes) - 1}], got {shape}")
-    run = dict(config=config or resources.initial_config(), shape=shape, k=samples, seed=seed, compare=compare)
+    run = dict(config=_run_knobs(config.sampler, resources), shape=shape, k=samples, seed=seed, compare=config.compare)
     replay_every = every if every is not None else 2
     if out is None:  # a replay needs no browser: a session on a client-less server of its own
-        return {"replay": _replay_only(resources, run, replay_out, replay_every, fps, progress)}
+        return _said({"replay": _replay_only(resources, run, replay_out, replay_every, fps, progress)})
     viewer = start_viewer(resources, host="127.0.0.1", port=0)
     try:
         with _quiet_teardown(sync_playwright()) as pw, tempfile.TemporaryDirectory(prefix="scorepa-chromium-") as profile:
@@ -114,9 +149,18 @@ def record(out: str | os.PathLike | None = None, *, category: str = "chair", sha
                                              duration=duration, render_fps=render_fps, seed=seed)}
                 if replay_out is not None:
                     written["replay"] = _export(session, replay_out, replay_every, fps, progress)
-        return written
+        return _said(written)
     finally:
         viewer.stop()
+
+
+def _said(written: dict[str, Path]) -> dict[str, Path]:
+    """`written`, once its files are named in the terminal (a replay with the command that serves it)."""
+    if "video" in written:
+        print(f"wrote {written['video']}")
+    if "replay" in written:
+        print(f"wrote {written['replay']}/ (serve it: scorepa-viz replay {written['replay']})")
+    return written
 
 
 def _check_video(out, gif, fps, every, frames, duration, render_fps, size, chromium) -> tuple[Path | None, str | None, float]:
@@ -265,19 +309,30 @@ def _export(session: Session, replay_out, every: int, fps: float, progress: bool
 
 # -- the filmstrip, headless (scorepa-viz still) -------------------------------------------------
 
-def write_filmstrip(out: str | os.PathLike, *, category: str = "chair", shape: int = 0,
-                    levels: Sequence[float] = DEFAULT_SIGMAS, config: SamplerConfig | None = None, seed: int = 0,
-                    panel: tuple[int, int] = PANEL, checkpoint=None, data=None, resources=None,
-                    chromium: str | None = None) -> Path:
-    """Sample one test shape (one sample) in a headless viewer and write its filmstrip PNG to `out`; returns it."""
+@dataclass(frozen=True)
+class StillConfig:
+    """Write a coarse-to-fine filmstrip PNG: one sample of a test shape at the updates nearest each σ level, labelled."""
+
+    out: Path  # the PNG to write.
+    source: SourceField = Source()
+    shape: int = 0  # index into the test split.
+    sigmas: str = ",".join(f"{s:g}" for s in DEFAULT_SIGMAS)  # the σ levels, comma-separated, coarse to fine (one panel each).
+    seed: int = 0  # seed of the initial noise.
+    panel: str = "360x360"  # size of one panel, WIDTHxHEIGHT.
+    chromium: str = CHROMIUM  # the chromium executable that renders (Debian's; never downloaded).
+    sampler: SamplerFlags = SamplerFlags()  # the sampler and its knobs (--sampler.steps N, ...).
+
+
+def write_filmstrip(config: StillConfig, *, resources: Resources | None = None) -> Path:
+    """Sample one test shape (one sample) in a headless viewer and write its filmstrip PNG; returns its path."""
+    out, shape, seed, panel, chromium = config.out, config.shape, config.seed, parse_size(config.panel), config.chromium
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise ValueError(f"--out must be a .png, got {out.name}")
-    levels = parse_sigmas(levels)
-    chromium = chromium or CHROMIUM
+    levels = parse_sigmas(config.sigmas)
     check_chromium(chromium)
     if resources is None:
-        resources = load_resources(category, checkpoint, data, samples=1)
+        resources = load_resources(config.source, samples=1)
     if not 0 <= shape < len(resources.shapes):
         raise ValueError(f"--shape must be in [0, {len(resources.shapes) - 1}], got {shape}")
     viewer = start_viewer(resources, host="127.0.0.1", port=0)
@@ -288,8 +343,7 @@ def write_filmstrip(out: str | os.PathLike, *, category: str = "chair", shape: i
                 page = ctx.pages[0] if ctx.pages else ctx.new_page()
                 page.goto(viewer.url)
                 session = viewer.wait_for_session(CONNECT_TIMEOUT_S)
-                session.sample(config=config or resources.initial_config(), shape=shape, k=1, seed=seed,
-                               compare=False)
+                session.sample(config=_run_knobs(config.sampler, resources), shape=shape, k=1, seed=seed, compare=False)
                 time.sleep(0.05)
                 session.wait()
                 if session.state != "done":
@@ -303,4 +357,5 @@ def write_filmstrip(out: str | os.PathLike, *, category: str = "chair", shape: i
     tmp = out.with_name(out.name + ".tmp")
     img.save(tmp, format="PNG")
     os.replace(tmp, out)
+    print(f"wrote {out}")
     return out

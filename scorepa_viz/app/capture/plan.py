@@ -36,10 +36,16 @@ def video_format(path: str | os.PathLike, gif: bool | None = None) -> str:
 
 
 def frame_indices(n_frames: int, every: int) -> np.ndarray:
-    """Recorded frames shown in the video: 0, every, 2 every, ... and always the last (the result)."""
+    """Recorded frames shown: one in each run of `every` updates, and always the last (the result).
+
+    The j-th pick is update j * every + (j mod every): it moves one place along its window each time.
+    A plain 0, every, 2 every, ... would show one phase only whenever `every` is a multiple of the
+    updates per step (every 2 with one corrector: every frame a predictor step); this one cycles
+    through a step's correctors and its predictor.
+    """
     if every < 1:
         raise ValueError(f"--every must be >= 1, got {every}")
-    idx = list(range(0, n_frames, every))
+    idx = [i for j in range(0, -(-n_frames // every)) if (i := j * every + j % every) < n_frames]
     if idx[-1] != n_frames - 1:
         idx.append(n_frames - 1)
     return np.asarray(idx, dtype=np.int64)

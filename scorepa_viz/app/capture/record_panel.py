@@ -12,6 +12,7 @@ from pathlib import Path
 
 import viser
 
+from ..controls.callbacks import clamped
 from ..controls.layout import RECORD_SIZES
 from ..trace import Cancelled
 from .replay import export_replay
@@ -49,7 +50,7 @@ class Recorder:
             s.notify("Can't record", "a video is rendered by a browser tab; open the viewer and press Record there.")
             return False
         every, fps = self._every_fps()
-        length = float(self.session.clamped("record_length", s.panels.gui_record_length))
+        length = float(clamped(self.session, "record_length", s.panels.gui_record_length))
         fmt = s.panels.gui_record_format.value
         size = self._size()
         if fmt == "gif":  # a GIF frame is a whole palette image: fewer of them keep a 10 s clip under 5 MB
@@ -116,8 +117,8 @@ class Recorder:
 
     def _every_fps(self) -> tuple[int, int]:
         p = self.session.panels
-        return int(self.session.clamped("record_every", p.gui_record_every)), \
-            int(self.session.clamped("record_fps", p.gui_record_fps))
+        return int(clamped(self.session, "record_every", p.gui_record_every)), \
+            int(clamped(self.session, "record_fps", p.gui_record_fps))
 
     def _size(self) -> tuple[int, int]:
         """The chosen size; "browser window" is the 3D view's size in device pixels as the tab reports it

@@ -57,6 +57,32 @@ It must be served over http (e.g. <code>scorepa-viz replay .</code> or <code>pyt
 in this folder); browsers do not load it from a file:// address. <a href="replay.html">replay.html</a>
 holds the same replay in one file that opens from disk.</p></body></html>
 """
+# viser's player starts again from the top when a recording ends. A lecture wants the run played
+# once, resting on the result: this script, put in the client's page, presses the player's pause
+# button whenever playback reaches the recording's final hold (HOLD_S seconds long; 1 s in). The
+# address's ?loop=1 keeps viser's looping. It reads the playback bar's slider (role "slider",
+# aria-valuenow / aria-valuemax, in seconds) and its first button (the play / pause toggle).
+PLAY_ONCE_JS = """<script>(function () {
+  if (new URLSearchParams(location.search).get("loop") === "1") return;
+  var before = -1;
+  setInterval(function () {
+    var s = document.querySelector('[role="slider"][aria-valuemax]');
+    if (!s) return;
+    var now = parseFloat(s.getAttribute("aria-valuenow")), end = parseFloat(s.getAttribute("aria-valuemax"));
+    var bar = s.closest(".mantine-Paper-root"), button = bar && bar.querySelector("button");
+    var playing = button && button.querySelector(".tabler-icon-player-pause-filled");
+    if (end > 0 && playing && before < end - {lead} && now >= end - {lead}) button.click();
+    before = now;
+  }, 40);
+})();</script>"""
+
+
+def play_once(page: str, hold_s: float = 1.5) -> str:
+    """A viser client page that pauses its player in the recording's final hold (PLAY_ONCE_JS)."""
+    head_end = page.index("</head>")
+    return page[:head_end] + PLAY_ONCE_JS.replace("{lead}", f"{max(hold_s - 0.5, 0.1):g}") + page[head_end:]
+
+
 README = """Score-PA sampling replay ({title})
 
 Played back by viser's own web client (viser {version}); no Python needed to watch it.
@@ -87,6 +113,8 @@ def write_replay_dir(data: bytes, out_dir: str | os.PathLike, title: str = "", f
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copytree(client_build(), out, dirs_exist_ok=True)
+    (out / "index.html").write_text(play_once((client_build() / "index.html").read_text(encoding="utf-8")),
+                                    encoding="utf-8")
     (out / REPLAY_FILE).write_bytes(data)
     (out / "play.html").write_text(PLAY_HTML.format(file=REPLAY_FILE), encoding="utf-8")
     (out / "README.txt").write_text(README.format(title=title, version=viser.__version__, file=REPLAY_FILE,
@@ -111,7 +139,7 @@ def single_file_html(data: bytes, title: str = "") -> str:
     if title:
         page = page.replace("<title>Viser</title>", f"<title>Score-PA replay · {html_escape(title)}</title>", 1)
     head_end = page.index("</head>")
-    return page[:head_end] + inline + page[head_end:]
+    return play_once(page[:head_end] + inline + page[head_end:])
 
 
 def private_server() -> viser.ViserServer:
@@ -260,5 +288,6 @@ def _with_client(recording: Path) -> Path:
     root = Path(tempfile.mkdtemp(prefix="scorepa-replay-"))
     on_exit(shutil.rmtree, root, ignore_errors=True)
     shutil.copytree(client_build(), root, dirs_exist_ok=True)
+    (root / "index.html").write_text(play_once((root / "index.html").read_text(encoding="utf-8")), encoding="utf-8")
     shutil.copyfile(recording, root / recording.name)
     return root

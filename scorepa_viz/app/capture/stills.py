@@ -6,7 +6,7 @@ tab exactly as the viewer draws it (`capture.video.render_frame`, the same path 
 camera framed on that sample, one panel per level, each labelled with σ under it.
 
 From the viewer: the Stills folder (`Stills`, attached by the viewer to each tab). Headless:
-`still.write_filmstrip(...)`, the CLI's `scorepa-viz still --sigmas 5,1,0.3 --out strip.png`.
+`headless.write_filmstrip(StillConfig(...))`, the CLI's `scorepa-viz still --sigmas 5,1,0.3 --out strip.png`.
 """
 
 from __future__ import annotations

@@ -128,9 +128,8 @@ def capture_video(session: Session, path: str | os.PathLike, every: int | None =
     check_output_path(path)
     camera = camera if camera is not None else camera_pose(session.target)
     title = run_title(session)
-    p = session.panels
+    p, last = session.panels, session.frames - 1
     back_to, traces = session.frame, p.gui_traces.value
-    last = session.frames - 1
     session.set_quietly(p.gui_traces, False)  # trails off in a video: at high σ they are lines across the view
 
     def frames_of_video() -> Iterator[np.ndarray]:

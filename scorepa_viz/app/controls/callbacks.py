@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 
 
-from .layout import KNOBS, log_from_steps, steps_from_log
+from .layout import knob, log_from_steps, steps_from_log
 
 # Between the two halves of `show_numbers_again`: long enough that the browser applies them as two
 # renders (each batch is sent after viser's ~1/60 s window and GUI-only batches apply on arrival).
@@ -51,6 +51,8 @@ def _wire_shape(session, unless_quiet) -> None:
     """The Shape folder: which shape, how the references are drawn, the camera."""
     p = session.panels
     p.gui_shape.on_update(unless_quiet(lambda: session.load_shape(int(p.gui_shape.value))))
+    p.gui_shape_by_parts.on_update(unless_quiet(
+        lambda: p.shape_choices and session.load_shape(p.shape_choices.get(p.gui_shape_by_parts.value, session.shape.index))))
     p.gui_random.on_click(lambda _: session.random_shape())
     p.gui_reference.on_update(lambda _: session.refresh_layout())
     p.gui_bglobal.on_update(lambda _: session.refresh_layout())
@@ -69,7 +71,7 @@ def _wire_sampler(session, unless_quiet) -> None:
     for key, handle in p.number_handles().items():
         def on_number(_, key=key, handle=handle) -> None:
             if not session.is_quiet():
-                session.clamped(key, handle)
+                clamped(session, key, handle)
                 restart_if_sampling()
 
         handle.on_update(on_number)
@@ -87,9 +89,19 @@ def _wire_sampler(session, unless_quiet) -> None:
     p.gui_steps.on_update(on_steps)
     p.gui_steps_log.on_update(on_steps_log)
     for name, handle in p.sampler_handles.items():
-        if KNOBS[name].choices:
+        if knob(name).choices:
             handle.on_update(unless_quiet(restart_if_sampling))
     p.gui_compare.on_update(unless_quiet(restart_if_sampling))
+
+    def on_reset(_) -> None:
+        p.show_config(session.res.initial_config(), session.set_quietly)
+        session.set_quietly(p.gui_steps_log, log_from_steps(int(p.gui_steps.value)))
+        for handle, value in ((p.gui_k, session.res.default_k), (p.gui_seed, 0), (p.gui_compare, False)):
+            session.set_quietly(handle, value)
+        session.notify("Sampler reset", "Every knob is back at its default; press Sample to run them.")
+        restart_if_sampling()
+
+    p.gui_reset.on_click(on_reset)
 
 
 def _wire_run_and_display(session, unless_quiet) -> None:
@@ -110,7 +122,7 @@ def _wire_run_and_display(session, unless_quiet) -> None:
         def on_display(_, key=key, handle=handle) -> None:
             if session.is_quiet():
                 return
-            session.clamped(key, handle)
+            clamped(session, key, handle)
             if key == "trace_len":
                 session.resize_traces(int(handle.value))
             else:
@@ -119,3 +131,14 @@ def _wire_run_and_display(session, unless_quiet) -> None:
         handle.on_update(on_display)
     for handle in (p.gui_traces, p.gui_arrows, p.gui_poses):
         handle.on_update(lambda _: session.show_frame(session.frame))
+
+
+def clamped(session, key: str, handle):
+    """The handle's value clamped to its knob's range; tells the user when it had to change."""
+    spec = knob(key)
+    value, changed = spec.clamp(handle.value)
+    if changed:
+        session.set_quietly(handle, value)
+        lo, hi = (int(spec.lo), int(spec.hi)) if spec.integer else (spec.lo, spec.hi)
+        session.notify(f"{spec.label} out of range", f"{spec.label} must be in [{lo}, {hi}]; using {value}.")
+    return value

@@ -51,7 +51,13 @@ VIEW_KNOBS: dict[str, Knob] = {
     "record_every": Knob("Every n-th update (1-100)", 1, 100, True),
     "record_fps": Knob("Video fps", 1, 60, True),
 }
-KNOBS: dict[str, Knob] = {**SAMPLER_KNOBS, **VIEW_KNOBS}  # every typed-in number and choice, by key
+
+
+def knob(key: str) -> Knob:
+    """Any typed-in number or choice of the panel by key: a sampler knob (SAMPLER_KNOBS) or a view one."""
+    return SAMPLER_KNOBS[key] if key in SAMPLER_KNOBS else VIEW_KNOBS[key]
+
+
 # viser's markdown takes no hint, so the metrics are explained in a folder of their own.
 METRIC_HELP = "\n".join((
     "- **SCD**: shape chamfer distance between the assembled and the true point clouds (mean squared "
@@ -60,7 +66,22 @@ METRIC_HELP = "\n".join((
     f"- **CA**: share of touching part pairs whose contact points end up closer than {CA_THRESHOLD} (squared).",
     f"- **QDS**: mean SCD between the K samples, counting only samples with CA > {QDS_TAU}; **WQDS** weights "
     "each pair by CA_i × CA_j instead. Higher: varied and still well connected.",
-    "- **★**: the sample with the lowest SCD."))
+    "- **★**: the sample with the lowest SCD.",
+    "- **What they do not see**: PA scores each part on its own, so two parts that pass through each "
+    "other (a pedestal's disc through a table top) can both count as placed; CA checks only the contacts "
+    "the true shape has, and a sample can look right with CA low when its parts touch a few millimetres "
+    "off the true contact points."))
+
+
+def shape_choices(part_counts: list[int]) -> dict[str, int]:
+    """Dropdown label -> shape index, fewest parts first: {"#3 · 2 parts": 3, ...}."""
+    order = sorted(range(len(part_counts)), key=lambda i: (part_counts[i], i))
+    return {f"#{i} · {part_counts[i]} parts": i for i in order}
+
+
+def choice_of(choices: dict[str, int], index: int) -> str:
+    """The label of shape `index` among `choices` ("—" when there are none)."""
+    return next((label for label, i in choices.items() if i == index), "—")
 
 
 def sampler_fields() -> list[str]:
@@ -72,15 +93,16 @@ class Panels:
     """All controls of one session, built into `gui` (a client's or the server's GuiApi)."""
 
     def __init__(self, gui: viser.GuiApi, *, category: str, n_shapes: int, model_label: str,
-                 defaults: SamplerConfig, k: int, has_meshes: bool, has_bglobal: bool):
+                 defaults: SamplerConfig, k: int, has_meshes: bool, has_bglobal: bool, part_counts=()):
         self.gui_header = gui.add_markdown(f"**Score-PA part assembly** · {category} · {n_shapes} test shapes\n\n{model_label}")
         # Sample and its status first: they must be in view on a laptop screen without scrolling.
         self.gui_sample = gui.add_button("Sample", color="blue", icon=viser.Icon.PLAYER_PLAY,
                                          hint="Draw K assemblies of this shape with the sampler below, then play them back")
         self.gui_stop = gui.add_button("Stop", color="red", icon=viser.Icon.PLAYER_STOP, disabled=True)
         self.gui_status = gui.add_markdown("**Status:** idle")
+        self.gui_help = gui.add_button("? Help", hint="The keys, and what each folder is for")
 
-        self._shape_folder(gui, n_shapes, has_meshes, has_bglobal)
+        self._shape_folder(gui, n_shapes, has_meshes, has_bglobal, list(part_counts))
         self._sampler_folder(gui, defaults, k)
         self._progress_folder(gui)
         self._timeline_folder(gui)
@@ -88,11 +110,17 @@ class Panels:
         self._teaching_folder(gui)
         self._metrics_folder(gui)
 
-    def _shape_folder(self, gui: viser.GuiApi, n_shapes: int, has_meshes: bool, has_bglobal: bool) -> None:
+    def _shape_folder(self, gui: viser.GuiApi, n_shapes: int, has_meshes: bool, has_bglobal: bool,
+                      part_counts: list[int]) -> None:
         with gui.add_folder("Shape"):
             # A one-shape file still gets a usable slider: max must exceed min.
             self.gui_shape = gui.add_slider("Shape index", min=0, max=max(n_shapes - 1, 1), step=1, initial_value=0,
                                             disabled=n_shapes < 2)
+            # Every shape by its part count, fewest first: a lecture starts with easy shapes.
+            self.shape_choices = shape_choices(part_counts)
+            self.gui_shape_by_parts = gui.add_dropdown(
+                "By part count", tuple(self.shape_choices) or ("—",), initial_value=choice_of(self.shape_choices, 0),
+                disabled=len(self.shape_choices) < 2, hint="Every test shape, fewest parts first")
             self.gui_random = gui.add_button("Random shape", disabled=n_shapes < 2)
             self.gui_shape_info = gui.add_markdown("")
             self.gui_reference = gui.add_dropdown("Reference", REFERENCE_OPTIONS, initial_value="both",
@@ -122,6 +150,9 @@ class Panels:
             self.gui_seed = self._control(gui, VIEW_KNOBS["seed"], 0, "The random seed: the same seed redraws the same samples")
             self.gui_compare = gui.add_checkbox("Compare PC vs FPC", False,
                                                 hint="Run PC and FPC from the same initial noise, one row each")
+            self.gui_reset = gui.add_button("Reset to defaults", icon=viser.Icon.ARROW_BACK_UP,
+                                            hint="Every knob above back to the category's defaults (the paper's, "
+                                                 "with r tuned per category), K to its start value, seed 0")
             self.gui_regenerate = gui.add_button("Regenerate", icon=viser.Icon.REFRESH,
                                                  hint="New samples with a new random seed")
 
@@ -134,9 +165,11 @@ class Panels:
         with gui.add_folder("Timeline"):
             self.gui_timeline = gui.add_slider("Update", min=0, max=1, step=1, initial_value=0, disabled=True)
             self.gui_play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, disabled=True)
-            self.gui_loop = gui.add_checkbox("Loop", True)
+            self.gui_loop = gui.add_checkbox("Loop", False,
+                                             hint="Start the playback again from the noise each time it ends. "
+                                                  "Off: it plays once and rests on the result, with the metrics")
             self.gui_speed = gui.add_slider(VIEW_KNOBS["speed"].label, min=1, max=120, step=0.5, initial_value=10.0,
-                                            hint="Seconds the whole run takes to play back (then it holds on the result)")
+                                            hint="Seconds the whole run takes to play back, then it rests on the result (unless Loop is on)")
             self.gui_pace = gui.add_dropdown("Timeline pace", PACES, initial_value=PACES[0],
                                              hint="Even in log σ(t): each halving of the noise gets the same time, "
                                                   "the final correctors a short share. Updates: every update the same time.")
@@ -205,7 +238,7 @@ class Panels:
         return [h for h in handles if isinstance(h, (viser.GuiNumberHandle, viser.GuiSliderHandle))]
 
     def number_handles(self) -> dict[str, viser.GuiInputHandle]:
-        """The typed-in numbers that define a run, by KNOBS key (the sampler's, K and the seed)."""
+        """The typed-in numbers that define a run, by knob key (the sampler's, K and the seed)."""
         numbers = {name: h for name, h in self.sampler_handles.items() if not SAMPLER_KNOBS[name].choices}
         return {**numbers, "k": self.gui_k, "seed": self.gui_seed}
 
@@ -218,6 +251,17 @@ class Panels:
         if sampler is not None:
             values["sampler"] = sampler
         return SamplerConfig(**values)
+
+    def show_shape(self, index: int, record, set_value) -> None:
+        """A newly loaded shape: its index in both pickers, its name and parts, no run on the timeline yet."""
+        set_value(self.gui_shape, index)
+        if self.shape_choices:
+            set_value(self.gui_shape_by_parts, choice_of(self.shape_choices, index))
+        self.gui_timeline.disabled = self.gui_play.disabled = True
+        labels = ", ".join(dict.fromkeys(record.labels)) if record.labels else ""
+        self.gui_shape_info.content = f"`{record.shape_id}` · {record.num_parts} parts" + (f" ({labels})" if labels else "")
+        self.gui_readout.content = "phase —"
+        self.gui_progress.value = 0.0
 
     def show_config(self, config: SamplerConfig, set_value) -> None:
         """Show `config` in the controls; `set_value(handle, value)` assigns without running callbacks."""

@@ -35,6 +35,11 @@ def shape_box(shape: PreparedShape) -> tuple[np.ndarray, np.ndarray]:
     return pts.min(0).astype(np.float64), pts.max(0).astype(np.float64)
 
 
+# What the parts' poses are, said under the read-out (Teaching aids > Poses shown switches them).
+POSES_SHOWN = {False: "*Shown: each update's noise-free mean x̄, the state before the update adds its noise.*",
+               True: "*Shown: the SDE's state x itself, noise included.*"}
+
+
 class Stage:
     """Scene nodes of one client (or of a server, in tests and exports): `refs`, `lanes`, ground, camera."""
 
@@ -263,6 +268,7 @@ class Stage:
             j = min(frame, rec.n_frames - 1)
             self._draw_lane(rec, nodes, j, noisy, trace_len, arrow_scale, (lo, hi))
             lines.append((f"**{rec.name}** " if len(recs) > 1 else "") + rec.readout(j))
+        lines.append(POSES_SHOWN[noisy])
         return lines
 
     @staticmethod

@@ -5,9 +5,14 @@ are placed with rigid transforms, so downstream code can treat them as instances
 
 Conventions: +y is up, the floor is y = 0, +z is the front, units are roughly metres.
 
+Two generators make them. The compositional one (`compose` and `compose_<category>`, data split v4
+on) combines slots freely: a chair is any support under any seat, with any back, arms and extras.
+The families (one module per category, its `FAMILIES` tuple) are the hand-written templates of
+splits v1-v3, kept as they were so that earlier numbers can be reproduced.
+
 Layout: `primitives` (transforms and template meshes), `common` (the shape records, the part
-collector `_Builder`, furniture bits several families share), and one module per category whose
-`FAMILIES` tuple lists its families. This module holds the registry and the public API.
+collector `_Builder`, furniture bits several builders share), the family modules, the grammar
+modules. This module holds the registries and the public API.
 """
 
 from __future__ import annotations
@@ -16,12 +21,18 @@ from typing import Iterable
 
 import numpy as np
 
-from . import chair, lamp, table
+from . import chair, compose_chair, compose_lamp, compose_table, lamp, table
 from .common import CATEGORIES, MAX_PARTS, MIN_PARTS, Family, RawPart, RawShape, _Builder
+from .compose import Grammar, Plan
 from .primitives import _chance
 
-__all__ = ["CATEGORIES", "MAX_PARTS", "MIN_PARTS", "REGISTRY", "Family", "RawPart", "RawShape",
-           "choose_family", "families", "family_weights", "generate_raw_shape"]
+__all__ = ["CATEGORIES", "GENERATORS", "GRAMMARS", "MAX_PARTS", "MIN_PARTS", "REGISTRY", "Family", "Grammar", "Plan",
+           "RawPart", "RawShape", "choose_family", "compose_raw_shape", "families", "family_weights",
+           "generate_raw_shape", "grammar_tags"]
+
+GENERATORS = ("grammar", "families")  # the compositional generator (the default), the v1-v3 families
+GRAMMARS: dict[str, Grammar] = {"chair": compose_chair.GRAMMAR, "table": compose_table.GRAMMAR,
+                                "lamp": compose_lamp.GRAMMAR}
 
 # category -> family name -> Family, in a fixed order (the order random draws index into).
 REGISTRY: dict[str, dict[str, Family]] = {
@@ -87,3 +98,24 @@ def generate_raw_shape(category: str, rng: np.random.Generator, family: str | No
     # Half the shapes have softened edges (real parts are rarely sharp boxes).
     soft = rng.uniform(0.2, 0.7) if _chance(rng, 0.5) else 0.0
     return REGISTRY[category][family].build(_Builder(category, family, soft), rng)
+
+
+def _grammar(category: str) -> Grammar:
+    if category not in GRAMMARS:
+        raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
+    return GRAMMARS[category]
+
+
+def grammar_tags(category: str) -> tuple[str, ...]:
+    """Every "slot=option" (and "extra=<name>") a compositional shape of `category` can have."""
+    return _grammar(category).tags()
+
+
+def compose_raw_shape(category: str, rng: np.random.Generator, held_out: Iterable[str] = (),
+                      required: Iterable[str] = ()) -> RawShape:
+    """One shape of the compositional generator: none of the `held_out` tags, all of the `required` ones.
+
+    Its `family` is the plan's name ("support=legs seat=slab back=slats_v arms=none +apron").
+    Raise ValueError for an unknown category or tag, or tags no plan can satisfy.
+    """
+    return _grammar(category).generate(rng, held_out, required)

@@ -103,6 +103,13 @@ def _table_shelf(b, rng):
 
 def _table_pedestal(b, rng):
     top = _table_top(b, rng, round_p=0.75, width=(0.6, 1.0))
+    _pedestal_under(b, rng, top)
+    return b.finish()
+
+
+def _pedestal_under(b: _Builder, rng, top: _Top) -> None:
+    """A column under the top's centre on a disc, a dome or three or four feet (the compositional
+    generator's pedestal too)."""
     col_r = rng.uniform(0.03, 0.07)
     base = _pick(rng, ("disc", "dome", "feet"))
 
@@ -145,11 +152,16 @@ def _table_pedestal(b, rng):
                 (col_r * 1.1, length), (0, length)]
         column = _revolved([(rr, y - length / 2) for rr, y in prof], 20)
     b.add(column, _translate(0, (col_top + col_bottom) / 2, 0), "column")
-    return b.finish()
 
 
 def _table_trestle(b, rng):
     top = _table_top(b, rng, round_p=0.0, width=(1.0, 2.0), height=(0.65, 0.78))
+    _trestle_under(b, rng, top)
+    return b.finish()
+
+
+def _trestle_under(b: _Builder, rng, top: _Top) -> None:
+    """Two trestle ends (a foot, an upright and a cleat, or crossed X legs) and a stretcher between them."""
     end_x = top.width / 2 - rng.uniform(0.08, 0.25)
     cleat_h = rng.uniform(0.03, 0.05)
     cleat_d = top.depth * rng.uniform(0.6, 0.9)
@@ -182,7 +194,6 @@ def _table_trestle(b, rng):
             pair(_box(end_w * 1.3, cleat_h, cleat_d), cleat_y, "cleat")
         stretch_y = (y_top + half) * z_bot / (z_bot + z_top)
     b.add(_box(2 * end_x, stretch_h, rng.uniform(0.025, 0.05)), _translate(0, stretch_y, 0), "stretcher")
-    return b.finish()
 
 
 def _drawers(b: _Builder, rng, xs, y0: float, y1: float, z_face: float, width: float, n: int):

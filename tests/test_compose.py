@@ -1,0 +1,103 @@
+"""The compositional generator: every slot option builds furniture that holds together, and a split
+can hold any option out. The families of splits v1-v3 still generate exactly as they did."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scorepa_viz.cli import main
+from scorepa_viz.data.generate import generate_record
+from scorepa_viz.data.h5format import ShapeFile
+from scorepa_viz.data.synthetic import CATEGORIES, GRAMMARS, compose_raw_shape, grammar_tags
+from scorepa_viz.data.synthetic.compose import Plan
+from scorepa_viz import paths
+
+from test_synthetic import _assembled, _contact_components
+
+TAGS = [(c, t) for c in CATEGORIES for t in grammar_tags(c)]
+SHAPES_PER_TAG = 3
+
+
+def shapes_with(category: str, tag: str, n: int = SHAPES_PER_TAG):
+    return [compose_raw_shape(category, np.random.default_rng(1000 + i), required=(tag,)) for i in range(n)]
+
+
+@pytest.mark.parametrize("category,tag", TAGS)
+def test_every_option_builds_closed_touching_parts_standing_on_the_floor(category, tag):
+    for shape in shapes_with(category, tag):
+        assert tag in shape.family.split() or tag.replace("extra=", "+") in shape.family.split(), shape.family
+        assert 2 <= len(shape.parts) <= 20, (shape.family, len(shape.parts))
+        for part in shape.parts:
+            mesh = part.template
+            assert np.isfinite(part.transform).all() and np.isfinite(mesh.vertices).all()
+            assert mesh.is_watertight and mesh.volume > 0, (shape.family, part.label)
+            assert np.allclose(part.transform[:3, :3] @ part.transform[:3, :3].T, np.eye(3), atol=1e-9)
+        assert abs(min(_assembled(p)[:, 1].min() for p in shape.parts)) < 1e-9
+        assert _contact_components(shape) == 1, f"{shape.family}: parts that touch nothing"
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_a_held_out_option_is_never_drawn_and_a_required_one_always(category):
+    grammar = GRAMMARS[category]
+    slot, options = next(iter(grammar.slots.items()))
+    first = f"{slot}={next(iter(options))}"
+    rng = np.random.default_rng(5)
+    assert all(first not in grammar.draw(rng, held_out=(first,)).tags for _ in range(200))
+    assert all(first in grammar.draw(rng, required=(first,)).tags for _ in range(50))
+
+
+def test_the_options_are_drawn_freely_not_as_fixed_templates():
+    plans = [GRAMMARS["chair"].draw(np.random.default_rng(i)) for i in range(400)]
+    combos = {(p["support"], p["back"]) for p in plans}
+    # 7 supports x 8 backs; a template generator would show a handful of pairs.
+    assert len(combos) >= 35, len(combos)
+    assert all(isinstance(p, Plan) for p in plans)
+
+
+def test_plan_errors_are_one_line_value_errors():
+    grammar = GRAMMARS["table"]
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="unknown table option"):
+        grammar.draw(rng, held_out=("support=hovercraft",))
+    with pytest.raises(ValueError, match="both held out and required"):
+        grammar.draw(rng, held_out=("top=round",), required=("top=round",))
+    every = tuple(f"use={u}" for u in grammar.slots["use"])
+    with pytest.raises(ValueError, match="every table use option is held out"):
+        grammar.draw(rng, held_out=every)
+    with pytest.raises(ValueError, match="no buildable"):  # a round top on trestles does not exist
+        grammar.draw(rng, required=("top=round", "support=trestle"))
+
+
+def test_a_shape_depends_only_on_its_seed_and_index():
+    a, b = generate_record("chair", 7, 3), generate_record("chair", 7, 3)
+    assert a.shape_id == b.shape_id and np.array_equal(a.part_pcs, b.part_pcs)
+    assert not np.array_equal(a.part_pcs, generate_record("chair", 7, 4).part_pcs)
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_the_families_generator_still_makes_the_committed_v3_test_split(category):
+    committed = ShapeFile(paths.test_split(category), category=category, load_meshes=False)
+    for i in range(3):
+        made = generate_record(category, paths.TEST_SPLIT_SEED, i, generator="families")
+        kept = committed[i]
+        assert made.shape_id == kept.shape_id
+        # The points are bit for bit the same. The poses too but for float noise: one near-zero quaternion
+        # component of lamp 1 is -1.1e-16 here and 1.4e-17 off in the file, which another machine wrote.
+        assert np.array_equal(made.part_pcs, kept.part_pcs)
+        assert np.allclose(made.part_poses, kept.part_poses, rtol=0, atol=1e-12)
+
+
+def test_data_generate_holds_out_and_requires_grammar_options(tmp_path, capsys):
+    out = tmp_path / "held.h5"
+    assert main(["data", "generate", "--category", "lamp", "--num", "3", "--hold-out", "stem=straight",
+                 "--require", "head=cone", "--out", str(out)]) == 0
+    f = ShapeFile(out, category="lamp")
+    assert len(f) == 3
+    assert main(["data", "generate", "--category", "lamp", "--num", "2", "--hold-out", "stem=wobbly",
+                 "--out", str(tmp_path / "x.h5")]) == 2
+    assert "unknown lamp option(s) stem=wobbly" in capsys.readouterr().err
+    assert main(["data", "generate", "--category", "chair", "--num", "2", "--exclude-families", "shell",
+                 "--out", str(tmp_path / "y.h5")]) == 2
+    assert "--generator families" in capsys.readouterr().err
+    assert not (tmp_path / "x.h5").exists() and not (tmp_path / "y.h5").exists()
