@@ -16,7 +16,7 @@ import trimesh
 
 from .common import _EMBED
 from .compose import Grammar, Plan, budget
-from .lamp import _hanging_kit, _shade_on_spider, _socket_and_bulb
+from .lamp import _canopy_layout, _hanging_kit, _shade_on_spider, _socket_and_bulb
 from .primitives import (_align_y, _around, _between, _box, _chance, _cylinder, _dist, _revolved, _rotate,
                          _shell, _smooth_corners, _sphere, _translate, _tube, _unit, _Y)
 
@@ -192,16 +192,9 @@ def _cords(b, rng, plan: Plan) -> list[Mount]:
     can_h = rng.uniform(0.02, 0.05)
     n = int(rng.integers(2, 5)) if plan.has("heads") else 1
     spacing = rng.uniform(0.3, 0.5)
-    if n > 1 and _chance(rng, 0.5):
-        length = spacing * (n - 1)
-        can = _box(length + 0.1, can_h, rng.uniform(0.06, 0.1))
-        spots = [(x, 0.0) for x in np.linspace(-length / 2, length / 2, n)]
-    elif n > 1:
-        ring = spacing / (2 * np.sin(np.pi / n))
-        can = _cylinder(ring + 0.04, can_h, 24)
-        spots = [(s @ np.array([ring, 0, 0, 1]))[[0, 2]] for s in _around(n, rng.uniform(0, np.pi))]
-    else:
-        can, spots = _cylinder(rng.uniform(0.04, 0.09), can_h, 24), [(0.0, 0.0)]
+    can, spots = _canopy_layout(rng, n, spacing, can_h)
+    if can is None:
+        can = _cylinder(rng.uniform(0.04, 0.09), can_h, 24)
     b.add(can, _translate(0, ceiling - can_h / 2, 0), "canopy")
     cord_r, length = rng.uniform(0.003, 0.005), rng.uniform(0.3, 1.0)
     cord = _cylinder(cord_r, length, 8)

@@ -209,23 +209,29 @@ def _lamp_desk(b, rng):
     return b.finish()
 
 
+def _canopy_layout(rng, n: int, spacing: float, can_h: float):
+    """(the ceiling canopy, the (x, z) of each light) for n lights `spacing` apart on a bar or a ring;
+    (None, [(0, 0)]) for one light, whose canopy the caller makes."""
+    if n > 1 and _chance(rng, 0.5):
+        length = spacing * (n - 1)
+        can = _box(length + 0.1, can_h, rng.uniform(0.06, 0.1))
+        return can, [(x, 0.0) for x in np.linspace(-length / 2, length / 2, n)]
+    if n > 1:
+        ring = spacing / (2 * np.sin(np.pi / n))
+        can = _cylinder(ring + 0.04, can_h, 24)
+        return can, [(s @ np.array([ring, 0, 0, 1]))[[0, 2]] for s in _around(n, rng.uniform(0, np.pi))]
+    return None, [(0.0, 0.0)]
+
+
 def _lamp_pendant(b, rng):
     n = 1 if _chance(rng, 0.55) else int(rng.integers(2, 5))
     kit = _hanging_kit(rng)
     ceiling = rng.uniform(1.4, 2.2)
     can_h = rng.uniform(0.02, 0.05)
     spacing = 2 * kit.shade_r + rng.uniform(0.03, 0.2)  # neighbouring shades must not collide
-    if n > 1 and _chance(rng, 0.5):
-        length = spacing * (n - 1)
-        can = _box(length + 0.1, can_h, rng.uniform(0.06, 0.1))
-        spots = [(x, 0.0) for x in np.linspace(-length / 2, length / 2, n)]
-    elif n > 1:
-        ring = spacing / (2 * np.sin(np.pi / n))
-        can = _cylinder(ring + 0.04, can_h, 24)
-        spots = [(s @ np.array([ring, 0, 0, 1]))[[0, 2]] for s in _around(n, rng.uniform(0, np.pi))]
-    else:
+    can, spots = _canopy_layout(rng, n, spacing, can_h)
+    if can is None:
         can = _frustum(rng.uniform(0.04, 0.08), rng.uniform(0.05, 0.09), can_h, 24)
-        spots = [(0.0, 0.0)]
     b.add(can, _translate(0, ceiling - can_h / 2, 0), "canopy")
 
     same_length = _chance(rng, 0.5)
