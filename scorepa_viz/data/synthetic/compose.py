@@ -101,13 +101,19 @@ class Grammar:
                          f"and has {sorted(required)}")
 
     def generate(self, rng: np.random.Generator, held_out: Iterable[str] = (), required: Iterable[str] = ()) -> RawShape:
-        """One shape: a plan drawn with `rng`, then built with the same generator."""
-        plan = self.draw(rng, held_out, required)
-        # Half the shapes have softened edges, as the families do (real parts are rarely sharp boxes).
-        b = _Builder(self.category, plan.name, soft=float(rng.uniform(0.2, 0.7)) if rng.random() < 0.5 else 0.0)
-        self.build(b, rng, plan)
-        assert b.count <= MAX_PARTS, f"{plan.name}: {b.count} parts"
-        return b.finish()
+        """One shape: a plan drawn with `rng`, then built with the same generator.
+
+        A build that comes out over MAX_PARTS (a plank top over a double drawer cabinet, say) is
+        drawn again, plan and all: a long `data generate` must not stop on one unlucky draw.
+        """
+        for _ in range(MAX_TRIES):
+            plan = self.draw(rng, held_out, required)
+            # Half the shapes have softened edges, as the families do (real parts are rarely sharp boxes).
+            b = _Builder(self.category, plan.name, soft=float(rng.uniform(0.2, 0.7)) if rng.random() < 0.5 else 0.0)
+            self.build(b, rng, plan)
+            if b.count <= MAX_PARTS:
+                return b.finish()
+        raise ValueError(f"no {self.category} plan with {sorted(required)} builds within {MAX_PARTS} parts")
 
 
 def budget(b: _Builder, reserved: int = 0) -> int:
