@@ -631,7 +631,7 @@ def test_a_tab_closed_mid_playback_leaves_the_terminal_quiet(browser):
         page.goto(url)
         page.get_by_role("button", name="Sample").click(timeout=60_000)
         page.get_by_text("done —", exact=False).wait_for(timeout=60_000)
-        time.sleep(1.0)  # into the playback (10 s by default, looping)
+        time.sleep(1.0)  # into the playback (10 s by default)
         page.close()
 
     _, err, _, _ = _viewer_until_its_address(["--category", "chair", "--port", "0", "--sampler.steps", "30",
