@@ -101,8 +101,7 @@ def show(category: str = "chair", shape: int = 0, *, seed: int = 0, samples: int
 
     res = resources if resources is not None else load_resources(
         Source(category=category, checkpoint=checkpoint, data=data), samples=samples, sampler=sampler)
-    if not 0 <= shape < len(res.shapes):
-        raise ValueError(f"shape must be in [0, {len(res.shapes) - 1}], got {shape}")
+    res.check_shape(shape, "shape")
     config = sampler if sampler is not None else res.initial_config()
     if mode == "viewer":
         return _live(res, shape, seed, samples, compare, config, autostart, port, height or 640)

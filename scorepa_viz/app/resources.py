@@ -57,6 +57,11 @@ class Resources:
     def initial_config(self) -> SamplerConfig:
         return self.sampler if self.sampler is not None else SamplerConfig.for_category(self.category)
 
+    def check_shape(self, index: int, flag: str = "--shape") -> None:
+        """ValueError (one line) unless `index` names one of the shapes."""
+        if not 0 <= index < len(self.shapes):
+            raise ValueError(f"{flag} must be in [0, {len(self.shapes) - 1}], got {index}")
+
     def part_counts(self) -> list[int]:
         """Parts of every shape (a file's headers only; [] when they can't be read: loading a shape says why)."""
         with self.read_lock:

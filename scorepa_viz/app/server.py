@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -134,9 +134,8 @@ class ViewConfig:
 
     def start_state(self) -> LinkState:
         """What each tab opens with (a link's query string goes on top of it)."""
-        given = given_knobs(self.sampler) if isinstance(self.sampler, SamplerFlags) else asdict(self.sampler)
         return LinkState(shape=self.shape, seed=self.seed, samples=self.samples, compare=self.compare,
-                         autostart=self.autostart, sampler=given)
+                         autostart=self.autostart, sampler=given_knobs(self.sampler))
 
 
 def run_viewer(config: ViewConfig = ViewConfig(), *, block: bool = True,
@@ -161,8 +160,7 @@ def run_viewer(config: ViewConfig = ViewConfig(), *, block: bool = True,
     category = config.source.category
     res = load_resources(config.source, shapes=shapes, samples=config.samples, max_fps=config.max_fps,
                          sampler=sampler_config(config.sampler, category))
-    if not 0 <= config.shape < len(res.shapes):
-        raise ValueError(f"--shape must be in [0, {len(res.shapes) - 1}], got {config.shape}")
+    res.check_shape(config.shape)
     viewer = start_viewer(res, config.host, config.port, config.start_state())
     try:  # the print too: a Ctrl-C the instant the address is read may land before the wait
         print(f"Score-PA viewer ({category}, {len(res.shapes)} test shapes): open {viewer.url}", flush=True)

@@ -73,12 +73,12 @@ def generate_file(config: GenerateConfig) -> int:
     shapes = generate_parallel(category, num, config.seed, workers, exclude, generator=config.generator,
                                held_out=config.hold_out, required=config.require)
     bar = tqdm(shapes, total=num, desc=f"generate {category}/{config.split}")
-    attrs = {"generator": "scorepa_viz.data.synthetic", "seed": config.seed, "num": num,
-             "excluded_families": ",".join(exclude)}  # as splits v1-v3 were written
     if grammar:
-        attrs.update(generator="scorepa_viz.data.synthetic.compose", held_out=" ".join(config.hold_out),
-                     required=" ".join(config.require))
-        del attrs["excluded_families"]
+        attrs = {"generator": "scorepa_viz.data.synthetic.compose", "seed": config.seed, "num": num,
+                 "held_out": " ".join(config.hold_out), "required": " ".join(config.require)}
+    else:  # as splits v1-v3 were written
+        attrs = {"generator": "scorepa_viz.data.synthetic", "seed": config.seed, "num": num,
+                 "excluded_families": ",".join(exclude)}
     n = write_shapes(config.out, bar, category=category, split=config.split, attrs=attrs)
     print(f"wrote {n} {category} shapes to {config.out}")
     return n

@@ -131,8 +131,7 @@ def record(config: RecordConfig, *, resources: Resources | None = None, progress
         check_output_path(Path(replay_out) / "index.html")
     if resources is None:
         resources = load_resources(config.source, samples=samples)
-    if not 0 <= shape < len(resources.shapes):
-        raise ValueError(f"--shape must be in [0, {len(resources.shapes) - 1}], got {shape}")
+    resources.check_shape(shape)
     run = dict(config=_run_knobs(config.sampler, resources), shape=shape, k=samples, seed=seed, compare=config.compare)
     replay_every = every if every is not None else 2
     if out is None:  # a replay needs no browser: a session on a client-less server of its own
@@ -333,8 +332,7 @@ def write_filmstrip(config: StillConfig, *, resources: Resources | None = None) 
     check_chromium(chromium)
     if resources is None:
         resources = load_resources(config.source, samples=1)
-    if not 0 <= shape < len(resources.shapes):
-        raise ValueError(f"--shape must be in [0, {len(resources.shapes) - 1}], got {shape}")
+    resources.check_shape(shape)
     viewer = start_viewer(resources, host="127.0.0.1", port=0)
     try:
         with sync_playwright() as pw, tempfile.TemporaryDirectory(prefix="scorepa-chromium-") as profile:

@@ -416,6 +416,18 @@ def _moulded_shell(rng, seat_top: float, thick: float, width: float):
     return shell, half_flat, lambda x: curl * (2 * abs(x) / width) ** 4  # lift of the pan at x
 
 
+def _disc_or_tulip(b: _Builder, rng, base: str, col_r: float, r_max: float, sections: int) -> float:
+    """A pedestal's foot, a flat disc or a flared tulip, for a column of radius col_r; returns the
+    height the column starts at."""
+    r, h = rng.uniform(0.18, r_max), rng.uniform(0.012, 0.03)
+    if base == "disc":
+        b.add(_cylinder(r, h, sections), _translate(0, h / 2, 0), "base")
+    else:
+        h *= 3
+        b.add(_revolved([(0, 0), (r, 0), (r * 0.9, h * 0.25), (col_r * 1.6, h), (0, h)], 24), np.eye(4), "base")
+    return h - _EMBED
+
+
 def _chair_shell(b, rng):
     """Moulded plastic or plywood shell (seat and back in one part) on four splayed legs or a pedestal."""
     seat_top, thick, width = rng.uniform(0.40, 0.48), rng.uniform(0.01, 0.018), rng.uniform(0.40, 0.52)
@@ -442,13 +454,7 @@ def _chair_shell(b, rng):
         b.add_copies(foot, [s @ _translate(reach / 2, fh / 2, 0) for s in _around(n, rng.uniform(0, np.pi))], "foot")
         y0 = fh - _EMBED
     else:
-        r, h = rng.uniform(0.18, 0.26), rng.uniform(0.012, 0.03)
-        if base == "disc":
-            b.add(_cylinder(r, h, 24), _translate(0, h / 2, 0), "base")
-        else:
-            h *= 3
-            b.add(_revolved([(0, 0), (r, 0), (r * 0.9, h * 0.25), (col_r * 1.6, h), (0, h)], 24), np.eye(4), "base")
-        y0 = h - _EMBED
+        y0 = _disc_or_tulip(b, rng, base, col_r, 0.26, 24)
     y1 = under + _EMBED
     if _chance(rng, 0.5):
         plate_h = rng.uniform(0.01, 0.02)

@@ -17,10 +17,10 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from .chair import _chair_back, _moulded_shell, _Seat
+from .chair import _chair_back, _disc_or_tulip, _moulded_shell, _Seat
 from .common import _EMBED, MAX_PARTS, _corner_legs, _leg_template, _rounded_box, _stretchers
 from .compose import Grammar, Plan, budget
-from .primitives import (_around, _between, _box, _chance, _cylinder, _dist, _frustum, _pick, _revolved, _rotate,
+from .primitives import (_around, _between, _box, _chance, _cylinder, _dist, _frustum, _pick, _rotate,
                          _smooth_corners, _sphere, _torus, _translate, _tube, _X, _Y)
 
 SUPPORTS = {"legs": 3.0, "pedestal": 1.2, "sled": 0.8, "cantilever": 0.7, "trestle": 0.6, "x_sides": 0.6, "block": 0.6}
@@ -211,13 +211,7 @@ def _pedestal(b, rng, seat: ChairSeat, room: int):
             hub_h = spoke_h * rng.uniform(1.2, 1.8)
             b.add(_cylinder(col_r * rng.uniform(1.7, 2.5), hub_h), _translate(0, root_y, 0), "hub")
     else:
-        r, h = rng.uniform(0.18, 0.27), rng.uniform(0.012, 0.03)
-        if base == "disc":
-            b.add(_cylinder(r, h, 28), _translate(0, h / 2, 0), "base")
-        else:
-            h *= 3
-            b.add(_revolved([(0, 0), (r, 0), (r * 0.9, h * 0.25), (col_r * 1.6, h), (0, h)], 24), np.eye(4), "base")
-        y0 = h - _EMBED
+        y0 = _disc_or_tulip(b, rng, base, col_r, 0.27, 28)
     b.add(_cylinder(col_r, y1 - y0, 20), _translate(0, (y0 + y1) / 2, 0), "column")
 
 
@@ -226,12 +220,17 @@ def _side_x(rng, seat: ChairSeat, r: float) -> float:
     return seat.width / 2 - (seat.rim / 2 if seat.rim else rng.uniform(0.0, 0.04) + r)
 
 
-def _sled(b, rng, seat: ChairSeat, room: int):
-    """Two bent-tube side frames: a floor runner, front and rear uprights and a rail under the seat."""
+def _tube_rails(rng, seat: ChairSeat) -> tuple[float, float, float, float]:
+    """(tube radius, x of the rails, y of their axes under the seat, z where they start at the back)
+    of a bent-tube frame (the sled's and the cantilever's)."""
     r = rng.uniform(0.009, 0.014)
     x = _side_x(rng, seat, r)
-    rail_y = seat.under + seat.lift(x) - r + _EMBED
-    z_back = -seat.depth / 2 + rng.uniform(0.01, 0.04)
+    return r, x, seat.under + seat.lift(x) - r + _EMBED, -seat.depth / 2 + rng.uniform(0.01, 0.04)
+
+
+def _sled(b, rng, seat: ChairSeat, room: int):
+    """Two bent-tube side frames: a floor runner, front and rear uprights and a rail under the seat."""
+    r, x, rail_y, z_back = _tube_rails(rng, seat)
     z_front = seat.depth / 2 - rng.uniform(0.02, 0.06)
     z_rear_floor, z_front_floor = z_back - rng.uniform(0.0, 0.08), z_front + rng.uniform(-0.02, 0.06)
     corners = [(0, rail_y, z_back + 0.05), (0, rail_y, z_back), (0, r, z_rear_floor), (0, r, z_front_floor),
@@ -245,10 +244,7 @@ def _sled(b, rng, seat: ChairSeat, room: int):
 
 def _cantilever(b, rng, seat: ChairSeat, room: int):
     """One bent tube: seat rails, the front bend down to the floor, and a runner joined at the back."""
-    r = rng.uniform(0.009, 0.014)
-    x = _side_x(rng, seat, r)
-    rail_y = seat.under + seat.lift(x) - r + _EMBED
-    z_back = -seat.depth / 2 + rng.uniform(0.01, 0.04)
+    r, x, rail_y, z_back = _tube_rails(rng, seat)
     z_front = seat.depth / 2 - rng.uniform(0.0, 0.05)
     z_foot, z_runner = z_front + rng.uniform(-0.03, 0.06), -seat.depth / 2 + rng.uniform(-0.05, 0.08)
     half_path = [(rail_y, z_back), (rail_y, z_front), (r, z_foot), (r, z_runner)]
