@@ -54,6 +54,10 @@ RECIPES = {
     "points_256": ("the encoder sees 256 points per part (shipped: 128)",
                    {"score_net": replace(CPU_MODEL, encoder_points=256)}),
     "wide_net": ("feature width 192 (shipped: 128)", {"score_net": replace(CPU_MODEL, feat_len=192)}),
+    "attention": ("part attention: 4 self-attention blocks over part tokens with a relative-translation bias "
+                  "(shipped: the paper's 3 EdgeConv layers)", {"score_net": replace(CPU_MODEL, net="attention")}),
+    "attention_no_rel": ("part attention without the relative-translation bias",
+                         {"score_net": replace(CPU_MODEL, net="attention", relative_bias=False)}),
     "ema_0.9995": ("EMA decay 0.9995 (shipped: 0.999)", {"optim": replace(OptimConfig(), ema_decay=0.9995)}),
     "lr_3e-4": ("learning rate 3e-4 (shipped: 1e-3)", {"optim": replace(OptimConfig(), lr=3e-4)}),
 }

@@ -18,7 +18,7 @@ from safetensors.torch import load_file, save_file
 
 from .atomic import atomic_paths, write_text
 from .baselines import BGlobal, BGlobalConfig
-from .model import GRAPHS, INSTANCE_LABELS, ModelConfig, ScoreNet
+from .model import GRAPHS, INSTANCE_LABELS, NETS, ModelConfig, ScoreNet
 from .sde import VESDE
 
 FORMAT = "scorepa-viz-checkpoint/1"
@@ -108,10 +108,11 @@ def read_meta(path: str | os.PathLike) -> dict:
 # Upper bounds are far above any sensible network and only stop a crafted file from building a huge
 # one; the real bound is the weights file's header (`check_against_header`).
 _INT = {"feat_len": (2, 1 << 16), "instance_dim": (1, 1 << 10), "num_edgeconv": (1, 64),
-        "encoder_points": (1, 1 << 20)}
-_CHOICES = {"graph": GRAPHS, "instance_label": INSTANCE_LABELS}
+        "encoder_points": (1, 1 << 20), "heads": (1, 1 << 10), "attention_layers": (1, 64)}
+_CHOICES = {"graph": GRAPHS, "instance_label": INSTANCE_LABELS, "net": NETS}
 _SCHEMA_FIELDS = {"score": ("feat_len", "pointnet_channels", "instance_dim", "num_edgeconv", "fourier_scale",
-                            "encoder_points", "graph", "instance_label"),
+                            "encoder_points", "graph", "instance_label", "net", "heads", "attention_layers",
+                            "relative_bias"),
                   "bglobal": ("feat_len", "pointnet_channels", "instance_dim", "encoder_points", "instance_label")}
 _REQUIRED = ("feat_len", "pointnet_channels", "instance_dim", "encoder_points")  # the rest have legacy defaults
 MAX_CHANNELS = 1 << 14
@@ -179,6 +180,9 @@ def _field_error(name: str, value) -> str | None:
     elif name in _CHOICES:
         if value not in _CHOICES[name]:
             return f"must be one of {', '.join(_CHOICES[name])}, got {_short(value)}"
+    elif name == "relative_bias":
+        if not isinstance(value, bool):
+            return f"must be true or false, got {_short(value)}"
     return None
 
 

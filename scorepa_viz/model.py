@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from .constants import INSTANCE_DIM
+from .part_attention import PartAttention
 from .sde import VESDE
 
 
@@ -45,6 +46,7 @@ GRAPHS = ("official", "self-loops")
 EDGE_PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}  # None: the network's own dtype
 BF16_MIN_EDGES = 400  # B x P x P; K = 10 of a 10-part shape is 1000 (0.76 s against 1.04 s), K = 1 is 100 (slower)
 INSTANCE_LABELS = ("official", "rank")
+NETS = ("edgeconv", "attention")  # the paper's EdgeConv graph network, or part attention (part_attention.py)
 
 
 def instance_labels(instance: torch.Tensor, valid: torch.Tensor, convention: str) -> torch.Tensor:
@@ -94,6 +96,10 @@ class ModelConfig(NetConfig):
     encoder_points: int = 1000  # points per part seen by the encoder (a CPU model may use fewer)
     graph: str = "official"  # see `edge_mask`; "self-loops" for the first shipped checkpoints
     instance_label: str = "official"  # see `instance_labels`; "rank" for the first shipped checkpoints
+    net: str = "edgeconv"  # the paper's; "attention": self-attention over part tokens (not the paper's)
+    heads: int = 4  # attention heads (net "attention" only)
+    attention_layers: int = 4  # attention blocks (net "attention" only)
+    relative_bias: bool = True  # attention logits biased by relative part translation (net "attention")
 
     LEGACY = {"graph": "self-loops", "instance_label": "rank"}
 
@@ -102,6 +108,10 @@ class ModelConfig(NetConfig):
             raise ValueError(f"unknown graph {self.graph!r}; expected one of {GRAPHS}")
         if self.instance_label not in INSTANCE_LABELS:
             raise ValueError(f"unknown instance_label {self.instance_label!r}; expected one of {INSTANCE_LABELS}")
+        if self.net not in NETS:
+            raise ValueError(f"unknown net {self.net!r}; expected one of {NETS}")
+        if self.net == "attention" and self.feat_len % self.heads:
+            raise ValueError(f"feat_len {self.feat_len} is not a multiple of heads {self.heads}")
 
 
 def encoder_subset(part_pcs: torch.Tensor, n: int) -> torch.Tensor:
@@ -305,9 +315,13 @@ class ScoreNet(nn.Module):
         self.part_encoder = PointNetEncoder(config.pointnet_channels, F)
         self.pose_encoder = nn.Linear(6, F)
         self.time_embed = nn.Sequential(GaussianFourierProjection(F, config.fourier_scale), nn.Linear(F, F))
-        in_dim = F + F + F + I  # [h, time embedding, part feature, instance label]
-        outs = [F] * (config.num_edgeconv - 1) + [6]
-        self.convs = nn.ModuleList(EdgeConv(in_dim, F, o) for o in outs)
+        if config.net == "attention":
+            self.attention = PartAttention(F, I, F, config.heads, config.attention_layers, config.relative_bias)
+            self.convs = nn.ModuleList()
+        else:
+            in_dim = F + F + F + I  # [h, time embedding, part feature, instance label]
+            outs = [F] * (config.num_edgeconv - 1) + [6]
+            self.convs = nn.ModuleList(EdgeConv(in_dim, F, o) for o in outs)
         # The dtype of the edge MLP's second matmul in the no-grad score (`set_edge_precision`), None for
         # the network's own; not stored in checkpoints.
         self.edge_dtype: torch.dtype | None = None
@@ -345,6 +359,10 @@ class ScoreNet(nn.Module):
         """Condition from precomputed part features (B, P, F); instance (B, P, I) in the data's convention."""
         F, I = self.config.feat_len, self.config.instance_dim
         instance = instance_labels(instance, valid, self.config.instance_label)
+        if self.config.net == "attention":  # one static token per part; no per-layer edge terms
+            valid = valid.bool()
+            return Condition(part_feat, instance, valid, [self.attention.static_tokens(part_feat, instance)], [],
+                             part_feat.new_zeros(0), bool(valid.all()), self.config.graph, None)
         static = torch.cat([part_feat, instance], dim=-1)  # (B, P, F + I)
         terms, weights, time_weights = [], [], []
         for conv in self.convs:
@@ -360,6 +378,8 @@ class ScoreNet(nn.Module):
     # -- score ---------------------------------------------------------------------------------
     def score(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
         """poses: (B, P, 6), t: (B,) -> score (B, P, 6); zero on padded parts."""
+        if self.config.net == "attention":
+            return self.score_attention(poses, t, cond)
         if not torch.is_grad_enabled():
             return self._score_inference(poses, t, cond)
         return self.score_autograd(poses, t, cond)
@@ -383,6 +403,14 @@ class ScoreNet(nn.Module):
                 h = torch.relu(h)
         std = self.sde.marginal_std(t)
         return h / (std[:, None, None] + 1e-7)
+
+    def score_attention(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
+        """`score` of the part-attention network (net "attention"), with or without autograd."""
+        temb = self.time_embed(t)
+        temb = temb * torch.sigmoid(temb)  # swish
+        std = self.sde.marginal_std(t)
+        out = self.attention(poses, std, temb, cond.cond_terms[0], cond.valid)
+        return out / (std[:, None, None] + 1e-7)
 
     def time_terms(self, t: torch.Tensor, cond: Condition) -> tuple[list[torch.Tensor], torch.Tensor]:
         """t: (B,) -> (per layer the time embedding's (B, 1, 2H) node terms, (B, 1, 1) sigma_t + 1e-7).
@@ -449,6 +477,8 @@ class ScoreNet(nn.Module):
 
     def score_reference(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
         """The same function computed per edge, the way the official implementation does."""
+        if self.config.net == "attention":
+            return self.score_attention(poses, t, cond)
         temb = self.time_embed(t)
         temb = temb * torch.sigmoid(temb)
         B, P, _ = poses.shape

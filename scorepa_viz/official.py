@@ -199,7 +199,7 @@ def export_official(model: torch.nn.Module, path: str | os.PathLike) -> dict:
         raise OfficialExportError(f"only a Score-PA score network can be exported, not a {type(model).__name__}")
     c = model.config
     wrong = [f"{field}={got!r} (official: {want!r})" for field, got, want in (
-        ("graph", c.graph, "official"), ("instance_label", c.instance_label, "official"),
+        ("net", c.net, "edgeconv"), ("graph", c.graph, "official"), ("instance_label", c.instance_label, "official"),
         ("pointnet_channels", tuple(c.pointnet_channels), OFFICIAL_POINTNET),
         ("instance_dim", c.instance_dim, OFFICIAL_INSTANCE_DIM), ("num_edgeconv", c.num_edgeconv, OFFICIAL_EDGECONVS),
         ("encoder_points", c.encoder_points, OFFICIAL_POINTS)) if got != want]

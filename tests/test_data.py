@@ -88,12 +88,16 @@ def test_contact_flags_agree_with_a_brute_force_check(records):
         for rec in recs[:3]:
             world = assembled_points(rec.part_pcs.astype(np.float64), rec.part_poses.astype(np.float64))
             P = rec.num_parts
+            # every pairwise distance by differences (no |a|^2 + |b|^2 - 2ab shortcut), in C++ rather than numpy
+            pts = torch.from_numpy(np.ascontiguousarray(world))
             for i in range(P):
+                dist = torch.cdist(pts[i].expand(P, -1, -1), pts, compute_mode="donot_use_mm_for_euclid_dist")  # (P, N, N)
+                nearest = (dist.flatten(1).amin(1) ** 2).numpy()  # (P,) squared distance from part i to each part
                 for j in range(P):
                     if i == j:
                         assert rec.contact_points[i, j, 0] == 0
                         continue
-                    d2 = ((world[i][:, None, :] - world[j][None, :, :]) ** 2).sum(-1).min()
+                    d2 = nearest[j]
                     assert rec.contact_points[i, j, 0] == float(d2 < CONTACT_SQ_THRESHOLD), (rec.shape_id, i, j)
                     if rec.contact_points[i, j, 0]:
                         # The stored points (in each part's own frame) are the closest pair.

@@ -17,7 +17,6 @@ from PIL import Image
 
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app.scene import nodes as sc
-from scorepa_viz.app.controls.layout import log_from_steps, steps_from_log
 from scorepa_viz.app.scene.stage import FRAME_FOV
 from test_app_browser import number_box, open_viewer
 
@@ -80,13 +79,6 @@ def test_parts_far_from_their_area_fade():
     assert levels[3] == len(sc.FADE_LEVELS) - 1 and 0 < levels[2] <= levels[3]
 
 
-def test_the_log_slider_covers_10_to_2000_and_lands_on_its_marks():
-    assert steps_from_log(1.0) == 10 and steps_from_log(3.31) == 2000 and steps_from_log(0.0) == 10
-    assert log_from_steps(2000) == 3.31 and log_from_steps(10) == 1.0
-    for n in (10, 50, 250, 1000):
-        assert abs(steps_from_log(log_from_steps(n)) - n) <= 0.012 * n
-
-
 # -- in the browser -----------------------------------------------------------------------------------
 @pytest.mark.slow
 def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(browser, viewer):
@@ -111,17 +103,17 @@ def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(br
 
 
 @pytest.mark.slow
-def test_n_on_its_log_slider_follows_the_n_box_both_ways(browser, viewer):
+def test_the_n_slider_and_its_box_show_n_itself(browser, viewer):
     page = open_viewer(browser, viewer)
     try:
         session = viewer.wait_for_session()
         p = session.panels
         box = number_box(page, "N: time steps")
-        box.fill("1000")
+        wait_until(lambda: box.input_value() == "250")
+        box.fill("741")
         box.press("Enter")
-        wait_until(lambda: p.gui_steps.value == 1000 and p.gui_steps_log.value == 3.0)
-        p.gui_steps_log.value = 2.0  # as a slide does (server-side assignment runs the same callbacks)
-        assert p.gui_steps.value == 100
+        wait_until(lambda: p.gui_steps.value == 741)
+        p.gui_steps.value = 100  # as a slide does (server-side assignment runs the same callbacks)
         wait_until(lambda: box.input_value() == "100")
     finally:
         page.close()

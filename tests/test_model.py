@@ -1,11 +1,14 @@
 """The score network: equivariance over parts, padding invariance, the per-node EdgeConv, the loss."""
 
 import math
+from dataclasses import replace
 
+import pytest
 import torch
 
 from scorepa_viz.loss import dsm_loss
-from scorepa_viz.model import EdgeConv, ModelConfig, ScoreNet
+from scorepa_viz.checkpoint import load_checkpoint, save_checkpoint
+from scorepa_viz.model import NETS, EdgeConv, ModelConfig, ScoreNet
 
 SMALL = ModelConfig(feat_len=32, pointnet_channels=(16, 32), encoder_points=64)
 
@@ -20,13 +23,14 @@ def make_inputs(B=2, P=5, N=64, seed=0):
     return pcs, instance, poses, t
 
 
-def small_model(seed=0):
+def small_model(seed=0, net="edgeconv"):
     torch.manual_seed(seed)
-    return ScoreNet(SMALL).eval()
+    return ScoreNet(replace(SMALL, net=net)).eval()
 
 
-def test_output_is_permutation_equivariant_over_parts():
-    model = small_model()
+@pytest.mark.parametrize("net", NETS)
+def test_output_is_permutation_equivariant_over_parts(net):
+    model = small_model(net=net)
     pcs, inst, poses, t = make_inputs()
     valid = torch.ones(2, 5, dtype=torch.bool)
     perm = torch.tensor([3, 0, 4, 1, 2])
@@ -36,8 +40,9 @@ def test_output_is_permutation_equivariant_over_parts():
     assert torch.allclose(out[:, perm], out_p, atol=1e-5)
 
 
-def test_padding_never_changes_a_real_part():
-    model = small_model()
+@pytest.mark.parametrize("net", NETS)
+def test_padding_never_changes_a_real_part(net):
+    model = small_model(net=net)
     pcs, inst, poses, t = make_inputs(B=1, P=4)
     valid = torch.ones(1, 4, dtype=torch.bool)
     pad = 3
@@ -84,8 +89,9 @@ def test_score_equals_reference_with_cached_condition():
     assert torch.allclose(fast, ref, atol=1e-5, rtol=1e-4)
 
 
-def test_condition_repeat_gives_k_identical_copies_per_shape():
-    model = small_model()
+@pytest.mark.parametrize("net", NETS)
+def test_condition_repeat_gives_k_identical_copies_per_shape(net):
+    model = small_model(net=net)
     pcs, inst, poses, t = make_inputs(B=2, P=3)
     valid = torch.ones(2, 3, dtype=torch.bool)
     with torch.no_grad():
@@ -109,9 +115,10 @@ def test_output_scales_as_one_over_sigma_t():
     assert torch.allclose(a, b * ratio, rtol=1e-4, atol=1e-6)
 
 
-def test_dsm_loss_ignores_padding_and_trains_down():
+@pytest.mark.parametrize("net", NETS)
+def test_dsm_loss_ignores_padding_and_trains_down(net):
     torch.manual_seed(0)
-    model = ScoreNet(SMALL).train()
+    model = ScoreNet(replace(SMALL, net=net)).train()
     pcs, inst, poses, _ = make_inputs(B=4, P=4)
     valid = torch.ones(4, 4, dtype=torch.bool)
     valid[2:, 3] = False
@@ -203,3 +210,36 @@ def test_the_encoder_sees_the_same_features_whatever_order_a_cloud_is_stored_in(
     assert sorted_pts[:128, 0].max() < 0 < sub[:, 0].max()
     assert torch.equal(encoder_subset(sorted_pts, 128), sub)  # fixed: the same subset every call
     assert encoder_subset(pts, 2000) is pts
+
+
+def test_the_attention_net_sees_where_parts_are_relative_to_each_other():
+    """Moving one part changes the score of the others (through attention and the relative bias),
+    and the relative bias alone depends on translation differences, not on where the shape is."""
+    model = small_model(net="attention")
+    pcs, inst, poses, t = make_inputs(B=1, P=4)
+    valid = torch.ones(1, 4, dtype=torch.bool)
+    moved = poses.clone()
+    moved[0, 0, :3] += 0.5
+    with torch.no_grad():
+        cond = model.condition(pcs, inst, valid)
+        a, b = model.score(poses, t, cond), model.score(moved, t, cond)
+        shifted = poses[..., :3] + torch.tensor([1.0, -2.0, 0.5])
+        bias = model.attention.logit_bias(poses[..., :3], valid)
+    assert (a[0, 1:] - b[0, 1:]).abs().max() > 1e-4
+    assert torch.allclose(bias, model.attention.logit_bias(shifted, valid), atol=1e-5)
+
+
+def test_an_attention_checkpoint_saves_and_loads_the_same_function(tmp_path):
+    model = small_model(net="attention")
+    save_checkpoint(tmp_path / "a.safetensors", model, {"category": "chair", "kind": "score"})
+    loaded = load_checkpoint(tmp_path / "a.safetensors", category="chair", kind="score").model
+    assert loaded.config.net == "attention"
+    pcs, inst, poses, t = make_inputs(B=1, P=3)
+    valid = torch.ones(1, 3, dtype=torch.bool)
+    with torch.no_grad():
+        assert torch.allclose(model(poses, t, pcs, inst, valid), loaded(poses, t, pcs, inst, valid))
+
+
+def test_an_unknown_net_is_a_one_line_error():
+    with pytest.raises(ValueError, match="unknown net 'mlp'"):
+        ModelConfig(net="mlp")

@@ -15,7 +15,8 @@ import viser
 
 from scorepa_viz.app import Session
 from scorepa_viz.app.pacing import FINAL_SHARE, PACES, paced_frames, video_frames
-from scorepa_viz.app.trace import PHASE_LABELS, RunScores, format_scores
+from scorepa_viz.app.capture.captions import Caption, annotate, caption
+from scorepa_viz.app.trace import PHASE_LABELS, RunScores, format_scores, narrate_rows, narration
 from scorepa_viz.samplers import SamplerConfig
 from scorepa_viz.sde import VESDE
 
@@ -259,8 +260,11 @@ def test_labels_name_the_paper_symbols_in_plain_words_and_carry_hints(session):
               p.gui_sampler):
         assert h.hint, h.label
     assert "PA**: share of parts whose chamfer to the truth is below 0.01" in p.gui_metrics_help.content
-    for h in (p.gui_steps_log, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr):
+    for h in (p.gui_steps, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr):
         assert isinstance(h, viser.GuiSliderHandle), h.label
+        marks = h._marks  # viser keeps a slider's ticks here; a tick without a label draws bare
+        assert marks and all(m.label == f"{m.value:g}" for m in marks), h.label
+    assert p.gui_steps.value == 250 and p.gui_steps.max == 2000  # one control for N, showing N itself
     assert p.gui_traces.value is False  # trajectories off by default
 
 
@@ -293,3 +297,74 @@ def test_record_status_no_longer_says_sample_first_after_a_run(session):
     assert session.panels.gui_record_status.content.startswith("Sample first")
     run_to_end(session)
     assert not session.panels.gui_record_status.content.startswith("Sample first")
+
+
+# -- narration -----------------------------------------------------------------------------------------
+def test_the_caption_says_what_each_stage_does_and_holds_still_through_a_step(session):
+    session.panels.gui_autoplay.value = False
+    run_to_end(session)
+    rec = session.recordings[0]
+    phases = rec.phase[: rec.n_frames]
+    texts = {}
+    for f, phase in enumerate(phases):
+        texts.setdefault(phase, set()).add(narration(rec, f))
+    # corrector and predictor of one step read the same, so a playing caption changes once a step
+    c = phases.index("corrector")
+    assert narration(rec, c) == narration(rec, c + 1) and phases[c + 1] == "predictor"
+    assert narration(rec, c).startswith(f"Step 1 of {rec.config.steps}: the corrector")
+    assert "Langevin" in narration(rec, c) and "predictor" in narration(rec, c)
+    final = phases.index("final-corrector")
+    assert "Final corrections" in narration(rec, final) and "Final prediction" in narration(rec, rec.n_frames - 1)
+    assert "noise" in narration(rec, 0) and phases[0] == "prior"
+    assert "ε = 2 (r ‖z‖ / ‖S‖)²" in narration(rec, c, equation=True).split("\n")[1]
+    # the viewer shows it over the samples, with the equation when asked, and hides it when unticked
+    p = session.panels
+    session.show_frame(c)
+    assert session.stage._caption.text == narration(rec, c) and session.stage._caption.visible
+    p.gui_equation.value = True
+    assert session.stage._caption.text == narration(rec, c, equation=True)
+    p.gui_caption.value = False
+    assert not session.stage._caption.visible
+
+
+def test_pc_beside_fpc_names_the_rows_only_where_they_differ(session):
+    session.panels.gui_autoplay.value = False
+    session.panels.gui_compare.value = True
+    run_to_end(session)
+    recs = session.recordings
+    assert narrate_rows(recs, 1) == narration(recs[0], 1)  # both in their first step: one text
+    last = max(r.n_frames for r in recs) - 1
+    both = narrate_rows(recs, last).split("\n")
+    assert len(both) == 2 and all(line.startswith(f"{r.name}: ") for line, r in zip(both, recs))
+
+
+def test_the_video_and_the_replay_caption_carry_the_viewers_narration(session):
+    session.panels.gui_autoplay.value = False
+    run_to_end(session)
+    recs = session.recordings
+    for f in (0, 3, recs[0].n_frames - 1):
+        assert caption(recs, f, "title").narration == narrate_rows(recs, f)
+        assert caption(recs, f, "title", equation=True).narration == narrate_rows(recs, f, equation=True)
+    frame = np.full((360, 640, 3), 200, np.uint8)
+    plain = annotate(frame, Caption("t", ("a",), 0.5))
+    narrated = annotate(frame, caption(recs, 3, "t"))
+    assert (plain != narrated).any(axis=-1)[200:340].mean() > 0.05  # the subtitle is drawn along the bottom
+
+
+def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link_carries_it(session):
+    from scorepa_viz.app.links import apply_state, current_state, from_query, to_query
+    from scorepa_viz.app.scene.stage import CAPTION_SCALE, LABEL_SCALE
+
+    session.panels.gui_autoplay.value = False
+    run_to_end(session)
+    stage = session.stage
+    labels = lambda: {n.label.font_screen_scale for n in [*stage.refs.values(), *stage.lanes[0]]}  # noqa: E731
+    assert labels() == {LABEL_SCALE[False]} and stage._caption.font_screen_scale == CAPTION_SCALE[False]
+    session.panels.gui_present.value = True
+    assert labels() == {LABEL_SCALE[True]} and stage._caption.font_screen_scale == CAPTION_SCALE[True]
+    assert "--mantine-font-size-sm" in session.panels.gui_present_style.content
+    assert "present=1" in to_query(current_state(session))
+    state, problems = from_query("present=0")
+    assert not problems and state.present is False
+    apply_state(session, state)
+    assert labels() == {LABEL_SCALE[False]} and session.panels.gui_present_style.content == ""

@@ -45,6 +45,7 @@ class LinkState:
     seed: int | None = None
     samples: int | None = None
     compare: bool | None = None
+    present: bool | None = None  # presentation mode
     autostart: bool = False
     sampler: dict[str, object] = field(default_factory=dict)
 
@@ -69,6 +70,8 @@ def to_query(state: LinkState) -> str:
             items.append((key, str(int(value))))
     if state.compare is not None:
         items.append(("compare", "1" if state.compare else "0"))
+    if state.present:
+        items.append(("present", "1"))
     if state.autostart:
         items.append(("autostart", "1"))
     for name in (f.name for f in fields(SamplerConfig)):
@@ -102,7 +105,7 @@ def from_query(query: str) -> tuple[LinkState, list[str]]:
         try:
             if key in ("shape", "seed", "samples"):
                 values[key] = _whole_number(key, raw)
-            elif key in ("compare", "autostart"):
+            elif key in ("compare", "autostart", "present"):
                 if raw.lower() not in TRUE + FALSE:
                     raise ValueError(f"must be one of {', '.join(TRUE[:2])} or {', '.join(FALSE[:2])}")
                 values[key] = raw.lower() in TRUE
@@ -139,7 +142,8 @@ def current_state(session) -> LinkState:
     config = p.sampler_config()
     return LinkState(shape=session.shape.index if session.shape is not None else int(p.gui_shape.value),
                      seed=int(p.gui_seed.value), samples=int(p.gui_k.value), compare=bool(p.gui_compare.value),
-                     autostart=True, sampler={f.name: getattr(config, f.name) for f in fields(SamplerConfig)})
+                     present=bool(p.gui_present.value) or None, autostart=True,
+                     sampler={f.name: getattr(config, f.name) for f in fields(SamplerConfig)})
 
 
 def apply_state(session, state: LinkState) -> None:
@@ -148,6 +152,8 @@ def apply_state(session, state: LinkState) -> None:
     Raises ValueError for values out of range (the caller reports them).
     """
     p = session.panels
+    if state.present is not None and state.present != p.gui_present.value:
+        session.present(state.present)
     if state.shape is not None:
         n = len(session.res.shapes)
         if not 0 <= state.shape < n:

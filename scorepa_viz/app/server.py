@@ -131,11 +131,12 @@ class ViewConfig:
     seed: int = 0  # seed of each tab's first run.
     compare: bool = False  # start in "Compare PC vs FPC" (two rows from the same noise).
     autostart: bool = False  # sample as soon as a tab opens (a link's ?autostart=1 does the same).
+    present: bool = False  # open in presentation mode: caption and labels for a lecture hall (?present=1).
 
     def start_state(self) -> LinkState:
         """What each tab opens with (a link's query string goes on top of it)."""
         return LinkState(shape=self.shape, seed=self.seed, samples=self.samples, compare=self.compare,
-                         autostart=self.autostart, sampler=given_knobs(self.sampler))
+                         present=self.present or None, autostart=self.autostart, sampler=given_knobs(self.sampler))
 
 
 def run_viewer(config: ViewConfig = ViewConfig(), *, block: bool = True,

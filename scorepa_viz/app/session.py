@@ -202,6 +202,13 @@ class Session:
                 self.charts.follow(recs, self.scores, frame)
             self.frame = frame
 
+    def present(self, on: bool) -> None:
+        """Presentation mode on or off: large caption, labels and panel font; the camera re-fits."""
+        with self.drawing:
+            self.panels.show_presentation(on, self.target.gui, self.set_quietly)
+            self.stage.apply_presentation()
+            self.stage.frame_camera(force=True)
+
     def reveal(self, on: bool) -> None:
         """Show the final metrics (labels, best marker, table, charts) or hide them until the end is reached."""
         if on == self.revealed:
@@ -287,7 +294,7 @@ class Session:
         with self._control:
             self._stop_threads()
             p, q = self.panels, other.panels
-            for name in ("gui_reference", "gui_draw_as", "gui_bglobal", "gui_poses", "gui_traces",
+            for name in ("gui_reference", "gui_draw_as", "gui_bglobal", "gui_poses", "gui_caption", "gui_equation", "gui_traces",
                          "gui_trace_len", "gui_arrows", "gui_arrow_scale", "gui_k"):
                 self.set_quietly(getattr(p, name), getattr(q, name).value)
             recs, scores = list(other.recordings), list(other.scores)

@@ -27,6 +27,51 @@ PHASE_LABELS = {
     "ode": "ODE step",
 }
 
+# What the sampler is doing, in two levels (plain words, then the update's equations), in the order
+# the code runs: at each time step the C correctors, then the predictor; FPC then adds C_F final
+# correctors at the smallest σ and one noise-free prediction. Keyed by stage, not by update: with
+# C = 1 corrector and predictor alternate every update, and a caption that flipped between them 50
+# times a second could not be read. The viewer's caption, the video's and the replay's all read it.
+# S is the trained score S_θ(x, t | P); z fresh unit Gaussian noise; {k}, {N}, {C_F} are filled in.
+NARRATION = {
+    "prior": ("Start: every part's pose is drawn from wide Gaussian noise. Nothing is assembled yet.",
+              "x_T ~ N(0, σ(1)² I)"),
+    "pc": ("Step {k} of {N}: the corrector nudges every pose along the learned score at this noise level "
+           "(a Langevin step, sized by r), then the predictor follows the score down to the next, lower level.",
+           "corrector: ε = 2 (r ‖z‖ / ‖S‖)²,  x ← x + ε S + √(2ε) z     "
+           "predictor: x ← x + g(t)² S Δt + g(t) √Δt z"),
+    "predictor": ("Step {k} of {N}: the predictor follows the learned score down to the next, lower noise level "
+                  "and adds that step's share of noise (a reverse-diffusion step).",
+                  "x ← x + g(t)² S Δt + g(t) √Δt z"),
+    "final-corrector": ("Final corrections at the smallest noise level: {C_F} Langevin steps whose added noise "
+                        "fades to zero (decay d), so the parts settle into place.",
+                        "x ← x + ε S + √(2ε (1 − i / C_F)^d) z"),
+    "final-predictor": ("Final prediction: one last step along the score with no noise added. This is the assembly.",
+                        "x₀ = x + g(t)² S Δt"),
+    "ode": ("Step {k} of {N}: the probability-flow ODE moves every pose along half the score, with no noise at all.",
+            "x ← x + ½ g(t)² S Δt"),
+}
+
+
+def narration(rec: "RunTrace", frame: int, equation: bool = False) -> str:
+    """What `rec` is doing at recorded `frame` (clamped) in plain words; with `equation`, its
+    update's equations on a second line."""
+    j = min(max(frame, 0), rec.n_frames - 1)
+    phase = rec.phase[j]
+    key = "pc" if phase in ("corrector", "predictor") and rec.config.corrector_steps > 0 else phase
+    plain, eq = NARRATION.get(key, (PHASE_LABELS.get(phase, phase), ""))
+    plain = plain.format(k=int(rec.step[j]) + 1, N=rec.config.steps, C_F=rec.config.final_corrector_steps)
+    return f"{plain}\n{eq}" if equation and eq else plain
+
+
+def narrate_rows(recs: list["RunTrace"], frame: int, equation: bool = False) -> str:
+    """The narration of recorded `frame` for every row: one text, or one line per row named by the
+    row when the rows say different things (PC beside FPC in their last steps)."""
+    said = [(rec.name, narration(rec, frame, equation)) for rec in recs]
+    if len({text for _, text in said}) <= 1:
+        return said[0][1] if said else ""
+    return "\n".join(f"{name}: {text}" for name, text in said)
+
 
 @dataclass
 class RunTrace:

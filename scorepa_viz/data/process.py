@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import trimesh
 from scipy.spatial import cKDTree
 
 from ..constants import MAX_PARTS
@@ -92,12 +91,14 @@ def symmetry_of(rec: "ShapeRecord") -> np.ndarray:
 
 def _matrix_to_quat_wxyz(r: np.ndarray) -> np.ndarray:
     """(3, 3) rotation -> (4,) unit quaternion wxyz, w >= 0."""
+    import trimesh  # here, not at the top: it takes 0.7 s to import, and reading a file needs none of it
     q = trimesh.transformations.quaternion_from_matrix(r)  # trimesh returns wxyz
     return q if q[0] >= 0 else -q
 
 
 def assembled_points(part_pcs: np.ndarray, part_poses: np.ndarray) -> np.ndarray:
     """Place canonical clouds (P, N, 3) by poses (P, 7) -> (P, N, 3); p' = R p + t."""
+    import trimesh
     out = np.empty_like(part_pcs)
     for i, (pc, pose) in enumerate(zip(part_pcs, part_poses)):
         r = trimesh.transformations.quaternion_matrix(pose[3:])[:3, :3]
@@ -143,6 +144,7 @@ def compute_geo_part_ids(labels: list[str], extents: np.ndarray,
 
 def process_raw_shape(raw, shape_id: str, seed: int) -> ShapeRecord:
     """RawShape (data.synthetic) -> ShapeRecord in the DGL conventions. Deterministic given seed."""
+    import trimesh
     parts = raw.parts
     if not 1 <= len(parts) <= MAX_PARTS:
         raise ValueError(f"shape {shape_id}: {len(parts)} parts, need 1..{MAX_PARTS}")

@@ -13,20 +13,23 @@ import matplotlib
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from ..trace import PHASE_LABELS, RunTrace, RunScores
+from ..trace import PHASE_LABELS, RunTrace, RunScores, narrate_rows
 from ..session import Session
 
 @dataclass(frozen=True)
 class Caption:
-    """What one video frame says: a title, one line per sampler row, and the run's progress in [0, 1]."""
+    """What one video frame says: a title, one line per sampler row, the narration of the phase shown
+    (the viewer's caption, `trace.NARRATION`), and the run's progress in [0, 1]."""
 
     title: str
     lines: tuple[str, ...]
     progress: float
+    narration: str = ""
 
 
-def caption(recs: list[RunTrace], frame: int, title: str) -> Caption:
-    """The caption of recorded `frame` (clamped per row, as the viewer shows it)."""
+def caption(recs: list[RunTrace], frame: int, title: str, equation: bool = False) -> Caption:
+    """The caption of recorded `frame` (clamped per row, as the viewer shows it); `equation` adds
+    the update's equation to the narration, as the viewer's "Caption's equation" does."""
     lines = []
     for rec in recs:
         j = min(frame, rec.n_frames - 1)
@@ -36,7 +39,7 @@ def caption(recs: list[RunTrace], frame: int, title: str) -> Caption:
         lines.append(f"{name}step {step} · {phase} · σ(t) = {rec.sigma[j]:.4g}")
     total = max(r.n_frames for r in recs) - 1
     lines.append(f"update {frame} of {total}")
-    return Caption(title, tuple(lines), frame / max(total, 1))
+    return Caption(title, tuple(lines), frame / max(total, 1), narrate_rows(recs, frame, equation))
 
 
 @lru_cache(maxsize=8)
@@ -76,11 +79,31 @@ def annotate(image: np.ndarray, cap: Caption) -> np.ndarray:
         draw.text((pad, y), text, font=f, fill=(255, 255, 255, 255))
         y += h + gap
     bar = max(3, H // 90)
+    if cap.narration:  # subtitle-style along the bottom, wrapped to the frame's width
+        sub = _font(max(10, round(H / 28)))
+        lines = [w for para in cap.narration.split("\n") for w in wrap(para, sub, draw, W - 4 * pad)]
+        line_h = sub.getbbox("Ag")[3] + gap
+        top = H - bar - pad - line_h * len(lines) - pad
+        draw.rectangle((0, top, W, H - bar), fill=(20, 20, 28, 150))
+        for i, text in enumerate(lines):
+            w = draw.textlength(text, font=sub)
+            draw.text(((W - w) / 2, top + pad + i * line_h), text, font=sub, fill=(255, 255, 255, 255))
     draw.rectangle((0, H - bar, W, H), fill=(20, 20, 28, 90))
     draw.rectangle((0, H - bar, round(W * min(max(cap.progress, 0.0), 1.0)), H), fill=(31, 119, 180, 255))
     return np.asarray(Image.alpha_composite(img, overlay).convert("RGB"))
 
 
+
+
+def wrap(text: str, font: ImageFont.ImageFont, draw: ImageDraw.ImageDraw, width: float) -> list[str]:
+    """`text` broken at spaces into lines no wider than `width` pixels (a longer word keeps its own line)."""
+    lines: list[str] = []
+    for word in text.split(" "):
+        if lines and draw.textlength(f"{lines[-1]} {word}", font=font) <= width:
+            lines[-1] = f"{lines[-1]} {word}"
+        else:
+            lines.append(word)
+    return lines or [""]
 
 
 def _shape_name(session: Session) -> str:

@@ -203,6 +203,8 @@ def record_replay(session: Session, every: int = 1, fps: float = 30.0, hold_s: f
     try:
         player = Session(server, one)
         player.adopt_run(session)
+        equation = bool(session.panels.gui_equation.value)
+        player.set_quietly(player.panels.gui_caption, False)  # the narration goes in the replay's caption below
         _copy_view(session, player, server)
         origins = session.stage.layout().samples  # (lanes, K, 3)
         above = (float(origins[..., 0].mean()), session.shape.label_y + 0.8, float(origins[..., 2].min()))  # over the samples
@@ -212,8 +214,8 @@ def record_replay(session: Session, every: int = 1, fps: float = 30.0, hold_s: f
         def show(f: int) -> None:
             with server.atomic():
                 player.show_frame(f)
-                cap = caption(recs, f, title)
-                label.text = "\n".join((cap.title,) + cap.lines)
+                cap = caption(recs, f, title, equation)
+                label.text = "\n".join((cap.title,) + cap.lines + (cap.narration,))
 
         show(int(frames[0]))
         serializer = server.get_scene_serializer()  # snapshot of the scene at the first frame, then every change

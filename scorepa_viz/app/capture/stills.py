@@ -108,7 +108,11 @@ def solo(session: Session, lane: int, k: int):
     nodes = list(stage.refs.values()) + [n for row in stage.lanes for n in row]
     keep = stage.lanes[lane][k]
     before = [(n.frame.visible, n.label.visible) for n in nodes]
+    caption = session.panels.gui_caption
+    narrated = caption.value
     with session.drawing, session.target.atomic():
+        session.set_quietly(caption, False)  # the narration too (each panel says its σ below it)
+        stage.narrate(session.recordings, session.frame)
         for n in nodes:
             n.label.visible = False
             if n is not keep:
@@ -119,6 +123,8 @@ def solo(session: Session, lane: int, k: int):
         with session.drawing, session.target.atomic():
             for n, (frame, label) in zip(nodes, before):
                 n.frame.visible, n.label.visible = frame, label
+            session.set_quietly(caption, narrated)
+            stage.narrate(session.recordings, session.frame)
 
 
 def filmstrip(session: Session, levels: Sequence[float], panel: tuple[int, int] = PANEL, lane: int = 0,

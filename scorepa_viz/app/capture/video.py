@@ -12,6 +12,7 @@ whole (scorepa_viz.atomic).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from pathlib import Path
@@ -128,9 +129,7 @@ def capture_video(session: Session, path: str | os.PathLike, every: int | None =
     check_output_path(path)
     camera = camera if camera is not None else camera_pose(session.target)
     title = run_title(session)
-    p, last = session.panels, session.frames - 1
-    back_to, traces = session.frame, p.gui_traces.value
-    session.set_quietly(p.gui_traces, False)  # trails off in a video: at high σ they are lines across the view
+    last, equation = session.frames - 1, bool(session.panels.gui_equation.value)
 
     def frames_of_video() -> Iterator[np.ndarray]:
         if plan.title:
@@ -144,18 +143,32 @@ def capture_video(session: Session, path: str | os.PathLike, every: int | None =
                     raise Cancelled
                 shown = f
                 raw = _render(session, f, size, camera, twice=done == 0 or f == last)
-                cap = caption(recs, f, title)
+                cap = caption(recs, f, title, equation)
                 if f == last and session.scores:  # the metrics arrive with the result, not before
-                    cap = Caption(cap.title, cap.lines[:-1] + metrics_lines(recs, session.scores), 1.0)
+                    cap = Caption(cap.title, cap.lines[:-1] + metrics_lines(recs, session.scores), 1.0, cap.narration)
                 image = annotate(raw, cap)
                 done += 1
                 if on_progress is not None:
                     on_progress(done, plan.renders)
             yield image
 
-    try:
+    with _video_view(session):
         write_video(path, frames_of_video(), plan.n_frames, fps, fmt)
-    finally:
-        session.set_quietly(p.gui_traces, traces)
-        session.show_frame(back_to)
     return path
+
+
+@contextlib.contextmanager
+def _video_view(session: Session):
+    """Within the block trails are off (at high σ they are lines across the view) and so is the
+    scene's caption (the video draws the narration as its subtitle, `annotate`); afterwards both are
+    back, and the tab shows the frame it showed before."""
+    p = session.panels
+    back_to, before = session.frame, {h: h.value for h in (p.gui_traces, p.gui_caption)}
+    for handle in before:
+        session.set_quietly(handle, False)
+    try:
+        yield
+    finally:
+        for handle, value in before.items():
+            session.set_quietly(handle, value)
+        session.show_frame(back_to)

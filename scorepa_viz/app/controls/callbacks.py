@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 
 
-from .layout import knob, log_from_steps, steps_from_log
+from .layout import knob
 
 # Between the two halves of `show_numbers_again`: long enough that the browser applies them as two
 # renders (each batch is sent after viser's ~1/60 s window and GUI-only batches apply on arrival).
@@ -76,18 +76,6 @@ def _wire_sampler(session, unless_quiet) -> None:
 
         handle.on_update(on_number)
 
-    # N's log-scale slider and its number box follow each other; the box holds the value runs use.
-    def on_steps(_) -> None:  # also for values the session shows itself (a link, a config)
-        session.set_quietly(p.gui_steps_log, log_from_steps(int(p.gui_steps.value)))
-
-    def on_steps_log(_) -> None:
-        if not session.is_quiet():
-            steps = steps_from_log(p.gui_steps_log.value)
-            if steps != p.gui_steps.value:
-                p.gui_steps.value = steps  # runs gui_steps' callbacks: clamp, restart, the link
-
-    p.gui_steps.on_update(on_steps)
-    p.gui_steps_log.on_update(on_steps_log)
     for name, handle in p.sampler_handles.items():
         if knob(name).choices:
             handle.on_update(unless_quiet(restart_if_sampling))
@@ -95,7 +83,6 @@ def _wire_sampler(session, unless_quiet) -> None:
 
     def on_reset(_) -> None:
         p.show_config(session.res.initial_config(), session.set_quietly)
-        session.set_quietly(p.gui_steps_log, log_from_steps(int(p.gui_steps.value)))
         for handle, value in ((p.gui_k, session.res.default_k), (p.gui_seed, 0), (p.gui_compare, False)):
             session.set_quietly(handle, value)
         session.notify("Sampler reset", "Every knob is back at its default; press Sample to run them.")
@@ -131,6 +118,12 @@ def _wire_run_and_display(session, unless_quiet) -> None:
         handle.on_update(on_display)
     for handle in (p.gui_traces, p.gui_arrows, p.gui_poses):
         handle.on_update(lambda _: session.show_frame(session.frame))
+    def on_present(_) -> None:
+        session.present(bool(p.gui_present.value))
+
+    p.gui_present.on_update(on_present)
+    for handle in (p.gui_caption, p.gui_equation):  # captures turn the caption off quietly and draw it themselves
+        handle.on_update(lambda _: None if session.is_quiet() else session.show_frame(session.frame))
 
 
 def clamped(session, key: str, handle):

@@ -7,7 +7,6 @@ Only layout lives here; what the controls do is wired up in `callbacks.py` (and 
 
 from __future__ import annotations
 
-import math
 from dataclasses import fields
 
 import viser
@@ -23,22 +22,10 @@ POSE_OPTIONS = ("noise-free mean x̄", "with noise x")
 RECORD_SIZES = ("browser window", "1280x720", "1280x800", "1920x1080", "640x360")  # video sizes offered by Record
 SEED_MAX = 2**31 - 1
 
-# N spans two and a half decades: a linear slider would give 10..250 a tenth of its track. Its number
-# box keeps the real N; a slider over log10 N sits under it (viser's sliders are linear).
-LOG_N_RANGE = (1.0, 3.31)  # log10 N on the slider: 10 .. 2000 (3.31 is past log10 2000 = 3.301, clamped)
-LOG_N_MARKS = ((1.0, "10"), (2.0, "100"), (round(math.log10(250), 2), "250"), (3.0, "1000"), (3.31, "2000"))
-
-
-def steps_from_log(value: float) -> int:
-    """N at slider position log10 N = value, rounded and kept in 10 .. 2000."""
-    return int(min(max(round(10.0 ** float(value)), 10), 2000))
-
-
-def log_from_steps(steps: int) -> float:
-    """The slider position (log10 N, 2 decimals, in LOG_N_RANGE) that shows N = steps."""
-    lo, hi = LOG_N_RANGE
-    return hi if steps >= 2000 else min(max(round(math.log10(max(steps, 1)), 2), lo), hi)
-
+# Presentation mode's panel font: viser's client is styled by Mantine, whose sizes are CSS variables;
+# a style element in the panel resizes them for the whole page.
+PRESENT_CSS = ("<style>:root{--mantine-font-size-xs:15px;--mantine-font-size-sm:17px;"
+               "--mantine-font-size-md:19px}</style>")
 
 # The other typed-in numbers: what a run is of (K, seed) and how it is shown and recorded.
 VIEW_KNOBS: dict[str, Knob] = {
@@ -139,12 +126,6 @@ class Panels:
                 handle = self._control(gui, SAMPLER_KNOBS[name], getattr(defaults, name))
                 self.sampler_handles[name] = handle
                 setattr(self, f"gui_{name}", handle)
-                if name == "steps":
-                    self.gui_steps_log = gui.add_slider(
-                        "N on a log scale", min=LOG_N_RANGE[0], max=LOG_N_RANGE[1], step=0.01,
-                        initial_value=log_from_steps(int(defaults.steps)), marks=LOG_N_MARKS,
-                        hint="Slide N from 10 to 2000 evenly in log10 N (its box shows log10 N; "
-                             "the box above holds N itself)")
             self.gui_k = gui.add_slider(VIEW_KNOBS["k"].label, min=1, max=MAX_SAMPLES, step=1, initial_value=k,
                                         hint="How many assemblies to draw at once, from independent noise. Paper: 10.")
             self.gui_seed = self._control(gui, VIEW_KNOBS["seed"], 0, "The random seed: the same seed redraws the same samples")
@@ -199,6 +180,14 @@ class Panels:
 
     def _teaching_folder(self, gui: viser.GuiApi) -> None:
         with gui.add_folder("Teaching aids"):
+            self.gui_present = gui.add_checkbox("Presentation mode", False,
+                                                hint="For a lecture hall: large caption and labels, a larger panel "
+                                                     "font (also --present, or ?present=1 in a link)")
+            self.gui_present_style = gui.add_html("")  # the panel's larger font while presenting (PRESENT_CSS)
+            self.gui_caption = gui.add_checkbox("Caption", True,
+                                                hint="Over the samples, in plain words: what the update shown does")
+            self.gui_equation = gui.add_checkbox("Caption's equation", False,
+                                                 hint="Add the update's equation under the caption")
             self.gui_poses = gui.add_dropdown("Poses shown", POSE_OPTIONS, initial_value=POSE_OPTIONS[0])
             self.gui_traces = gui.add_checkbox("Trajectories", False, hint="Recent part centres as fading lines")
             self.gui_trace_len = gui.add_slider(VIEW_KNOBS["trace_len"].label, min=2, max=60, step=1, initial_value=16)
@@ -226,14 +215,14 @@ class Panels:
             return gui.add_dropdown(knob.label, knob.choices, initial_value=value, hint=hint)
         lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
         value = int(value) if knob.integer else float(value)
-        if marks is not None:
+        if marks is not None:  # every tick labelled with its value (a bare number draws an unlabelled tick)
             return gui.add_slider(knob.label, min=lo, max=hi, step=knob.step, initial_value=value,
-                                  marks=tuple(m for m in marks if lo <= m <= hi), hint=hint)
+                                  marks=tuple((m, f"{m:g}") for m in marks if lo <= m <= hi), hint=hint)
         return gui.add_number(knob.label, value, min=lo, max=hi, step=knob.step, hint=hint)
 
     def number_boxes(self) -> list[viser.GuiInputHandle]:
         """Every control with a number box (number inputs and sliders), for `controls.show_numbers_again`."""
-        handles = [*self.number_handles().values(), self.gui_steps_log, self.gui_speed, self.gui_trace_len,
+        handles = [*self.number_handles().values(), self.gui_speed, self.gui_trace_len,
                    self.gui_arrow_scale, self.gui_record_every, self.gui_record_fps]
         return [h for h in handles if isinstance(h, (viser.GuiNumberHandle, viser.GuiSliderHandle))]
 
@@ -262,6 +251,12 @@ class Panels:
         self.gui_shape_info.content = f"`{record.shape_id}` · {record.num_parts} parts" + (f" ({labels})" if labels else "")
         self.gui_readout.content = "phase —"
         self.gui_progress.value = 0.0
+
+    def show_presentation(self, on: bool, gui: viser.GuiApi, set_value) -> None:
+        """Presentation mode's panel: the checkbox, the larger font, a wider panel."""
+        set_value(self.gui_present, on)
+        self.gui_present_style.content = PRESENT_CSS if on else ""
+        gui.configure_theme(control_width="large" if on else "medium")
 
     def show_config(self, config: SamplerConfig, set_value) -> None:
         """Show `config` in the controls; `set_value(handle, value)` assigns without running callbacks."""

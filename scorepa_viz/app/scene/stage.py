@@ -18,7 +18,7 @@ from ...geometry import apply_pose7
 from . import nodes as sc
 from ..pacing import FINAL_PHASES
 from ..controls.layout import DRAW_OPTIONS, POSE_OPTIONS, Panels
-from ..trace import RunTrace, RunScores
+from ..trace import RunTrace, RunScores, narrate_rows
 from ..resources import PreparedShape
 
 
@@ -40,6 +40,13 @@ POSES_SHOWN = {False: "*Shown: each update's noise-free mean x̄, the state befo
                True: "*Shown: the SDE's state x itself, noise included.*"}
 
 
+# Label sizes against viser's default label (about 14 px), off and on in presentation mode: the
+# caption about 22 px (36 px presenting), the assemblies' labels about 11 px (21 px presenting).
+CAPTION_SCALE = {False: 1.6, True: 2.6}
+LABEL_SCALE = {False: 0.8, True: 1.5}
+CAPTION_RISE = 0.55  # how far above the samples' labels the narration sits (shape units)
+
+
 class Stage:
     """Scene nodes of one client (or of a server, in tests and exports): `refs`, `lanes`, ground, camera."""
 
@@ -56,6 +63,8 @@ class Stage:
         self._ground: viser.GridHandle | None = None
         self._camera_key: tuple | None = None
         self._box: tuple | None = None  # (shape, lo, hi): shape_box of the shape shown
+        self._caption: viser.LabelHandle | None = None  # the narration over the samples (`narrate`)
+        self._caption_state: tuple | None = None  # (text, position) it was last given
 
     # -- references --------------------------------------------------------------------------------
     def show_shape(self, shape: PreparedShape) -> None:
@@ -88,6 +97,7 @@ class Stage:
             bg.set_poses(s.bglobal_pose7)
             self.refs["bglobal"] = bg
         self.apply_visibility()
+        self.apply_presentation()
         self.place_ground()
 
     def k_shown(self) -> int:
@@ -230,6 +240,7 @@ class Stage:
                 f"/best/{l}", self._best_points(layout, l, 0), colors=sc.BEST_RGB, thickness=4.0,
                 thickness_units="screen", visible=False))
         self.place_refs(layout)
+        self.apply_presentation()
         self.place_ground()
         self.frame_camera()
 
@@ -269,7 +280,38 @@ class Stage:
             self._draw_lane(rec, nodes, j, noisy, trace_len, arrow_scale, (lo, hi))
             lines.append((f"**{rec.name}** " if len(recs) > 1 else "") + rec.readout(j))
         lines.append(POSES_SHOWN[noisy])
+        self.narrate(recs, frame)
         return lines
+
+    def presenting(self) -> bool:
+        return bool(self.panels.gui_present.value)
+
+    def apply_presentation(self) -> None:
+        """Label sizes for presentation mode on or off (`CAPTION_SCALE`, `LABEL_SCALE`)."""
+        on = self.presenting()
+        for nodes in [*self.refs.values(), *(n for lane in self.lanes for n in lane)]:
+            if nodes.label.font_screen_scale != LABEL_SCALE[on]:
+                nodes.label.font_screen_scale = LABEL_SCALE[on]
+        if self._caption is not None and self._caption.font_screen_scale != CAPTION_SCALE[on]:
+            self._caption.font_screen_scale = CAPTION_SCALE[on]
+
+    def narrate(self, recs: list[RunTrace], frame: int) -> None:
+        """The caption over the samples: what the update shown does (trace.NARRATION), in large type;
+        one line per row when the rows are in different phases (PC beside FPC)."""
+        p = self.panels
+        text = narrate_rows(recs, frame, bool(p.gui_equation.value)) if p.gui_caption.value and self.lanes else ""
+        origins = self.layout().samples if self.shape is not None else np.zeros((1, 1, 3))  # (lanes, K, 3)
+        y = (self.shape.label_y if self.shape is not None else 0.0) + CAPTION_RISE
+        position = (float(origins[..., 0].mean()), float(y), float(origins[..., 2].min()))
+        if self._caption_state == (text, position):
+            return
+        self._caption_state = (text, position)
+        if self._caption is None:
+            self._caption = self.scene.add_label("/caption", text or " ", position=position, anchor="bottom-center",
+                                                 font_screen_scale=CAPTION_SCALE[self.presenting()])
+        self._caption.text = text or " "
+        self._caption.position = position
+        self._caption.visible = bool(text)
 
     @staticmethod
     def _draw_lane(rec: RunTrace, nodes: list[sc.AssemblyNodes], j: int, noisy: bool,
