@@ -58,6 +58,8 @@ RECIPES = {
                   "(shipped: the paper's 3 EdgeConv layers)", {"score_net": replace(CPU_MODEL, net="attention")}),
     "attention_no_rel": ("part attention without the relative-translation bias",
                          {"score_net": replace(CPU_MODEL, net="attention", relative_bias=False)}),
+    "stretch_0.15": ("each training shape stretched per axis by up to 15 % (labels kept true; shipped: none)",
+                     {"stretch": 0.15}),
     "ema_0.9995": ("EMA decay 0.9995 (shipped: 0.999)", {"optim": replace(OptimConfig(), ema_decay=0.9995)}),
     "lr_3e-4": ("learning rate 3e-4 (shipped: 1e-3)", {"optim": replace(OptimConfig(), lr=3e-4)}),
 }

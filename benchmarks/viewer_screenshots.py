@@ -17,8 +17,13 @@ With --gallery it instead takes, at 1280x800 with the shipped checkpoints, the f
 and checks in each that no two areas of the layout (samples, references, input grid, labels' room)
 overlap on screen, with the camera the viewer chose ("Frame all").
 
+With --lecture it instead presses Sample with every default, as a lecturer would, at 1280x720, and
+saves lecture_{1,5,10,15,30,60}s.png at those seconds after the click (with --present, in
+presentation mode: lecture_present_*.png), printing the read-out and the caption of each moment.
+
     python benchmarks/viewer_screenshots.py --category chair --samples 4
     python benchmarks/viewer_screenshots.py --gallery
+    python benchmarks/viewer_screenshots.py --lecture [--present]
 """
 
 from __future__ import annotations
@@ -57,6 +62,8 @@ def main(
     height: int = 900,
     timeout_s: float = 600.0,
     gallery: bool = False,
+    lecture: bool = False,
+    present: bool = False,
 ) -> None:
     """Save early / final / metrics screenshots of one run to `out` and print streaming rates (or the gallery)."""
     from playwright.sync_api import sync_playwright
@@ -66,6 +73,8 @@ def main(
     out.mkdir(parents=True, exist_ok=True)
     if gallery:
         return take_gallery(out, max_fps, timeout_s)
+    if lecture:
+        return take_lecture(out, category, present)
     viewer = run_viewer(ViewConfig(Source(category=category, checkpoint=checkpoint, data=data), port=0,
                                    samples=samples, max_fps=max_fps), block=False)
     try:
@@ -153,6 +162,39 @@ def take_gallery(out: Path, max_fps: float, timeout_s: float, size: tuple[int, i
         finally:
             viewer.stop()
     print(f"saved {', '.join(v[0] for v in GALLERY)} to {out}")
+
+
+LECTURE_S = (1, 5, 10, 15, 30, 60)  # seconds after Sample (issue 27's check)
+
+
+def take_lecture(out: Path, category: str, present: bool, size: tuple[int, int] = (1280, 720)) -> None:
+    """Sample with the defaults and screenshot the tab at LECTURE_S seconds after the click."""
+    from playwright.sync_api import sync_playwright
+
+    viewer = run_viewer(ViewConfig(Source(category=category), port=0, present=present), block=False)
+    stem = "lecture_present" if present else "lecture"
+    try:
+        with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+            ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
+                                                        args=CHROMIUM_ARGS, viewport={"width": size[0], "height": size[1]})
+            page = ctx.new_page()
+            page.goto(viewer.url)
+            page.get_by_role("button", name="Sample").wait_for(timeout=120_000)
+            session = viewer.wait_for_session()
+            _close_notifications(page)
+            start = time.perf_counter()
+            page.get_by_role("button", name="Sample").click()
+            for at in LECTURE_S:
+                time.sleep(max(0.0, start + at - time.perf_counter()))
+                page.screenshot(path=str(out / f"{stem}_{at}s.png"))
+                caption = session.stage._caption.text if session.stage._caption is not None else ""
+                readout = session.panels.gui_readout.content.split("\n")[0]
+                print(f"{at:>2} s: state {session.state}, frame {session.frame} of {session.frames - 1}, "
+                      f"metrics {'on' if session.revealed else 'off'} · {readout} · caption: {caption!r}", flush=True)
+            ctx.close()
+    finally:
+        viewer.stop()
+    print(f"saved {', '.join(f'{stem}_{at}s.png' for at in LECTURE_S)} to {out}")
 
 
 def screen_overlap(session) -> float:

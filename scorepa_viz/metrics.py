@@ -37,6 +37,8 @@ __all__ = [
     "pairwise_shape_chamfer",
     "correct_parts",
     "correct_contacts",
+    "contact_checks",
+    "ContactChecks",
     "qds_wqds",
     "AssemblyMetrics",
     "assembly_metrics",
@@ -443,6 +445,29 @@ def correct_contacts(
     A box-like part placed correctly but turned a half turn about its own axis is the same shape,
     so its contacts count as correct: what the DGL benchmark's symmetry record is for.
     """
+    c = contact_checks(contact_points, pose7, valid, threshold, sym)
+    return c.ok.sum(-1), int(c.i.numel())
+
+
+@dataclass
+class ContactChecks:
+    """Each ordered contact pair of a shape, checked in K samples (`contact_checks`).
+
+    i, j: (C,) the pair's parts; ok: (K, C) bool, the pair is kept; at_i, at_j: (K, C, 3) its two
+    contact points (unmirrored) placed by each part's predicted pose, in the assembly's frame:
+    where the two ends of a failed contact are drawn.
+    """
+
+    i: torch.Tensor
+    j: torch.Tensor
+    ok: torch.Tensor
+    at_i: torch.Tensor
+    at_j: torch.Tensor
+
+
+def contact_checks(contact_points: torch.Tensor, pose7: torch.Tensor, valid: torch.Tensor | None = None,
+                   threshold: float = CA_THRESHOLD, sym: torch.Tensor | None = None) -> ContactChecks:
+    """`correct_contacts`, pair by pair: which contacts each sample keeps, and where their points land."""
     p = contact_points.shape[0]
     if contact_points.shape != (p, p, 4):
         raise ValueError(f"contact_points must have shape (P, P, 4), got {tuple(contact_points.shape)}")
@@ -464,8 +489,8 @@ def correct_contacts(
     on_j = apply_pose7(pose7[:, j], img_j)
     d = ((on_i[:, :, :, None, :] - on_j[:, :, None, :, :]) ** 2).sum(-1)  # (K, C, 8, 8)
     d = d.masked_fill(~(ok_i[:, :, None] & ok_j[:, None, :])[None], math.inf)
-    correct = (d.flatten(-2).amin(-1) < threshold).sum(-1)
-    return correct, int(i.numel())
+    ok = d.flatten(-2).amin(-1) < threshold  # (K, C)
+    return ContactChecks(i, j, ok, on_i[:, :, 0], on_j[:, :, 0])  # image 0 is the point itself
 
 
 def qds_wqds(scd_between: torch.Tensor, ca: torch.Tensor, tau: float = QDS_TAU) -> tuple[torch.Tensor, torch.Tensor]:

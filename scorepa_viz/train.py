@@ -28,7 +28,7 @@ from .assemble import assemble
 from .atomic import OutputError, atomic_path, check_output_path, write_text
 from .baselines import BGlobal, BGlobalConfig, bglobal_loss
 from .checkpoint import load_checkpoint, save_checkpoint
-from .data.dataset import Batch, collate
+from .data.dataset import Batch, collate, stretch_shapes
 from .data.generate import generate_records
 from .data.h5format import ShapeFile
 from .data.process import ShapeRecord
@@ -113,6 +113,9 @@ class TrainConfig:
     # uniform t almost never trains the small-sigma regime that places parts exactly (loss.sample_times).
     # 0 is the paper's t ~ U(eps, 1).
     log_std_frac: float = 0.7
+    # Augmentation: each training shape stretched per world axis by exp(U(-stretch, stretch))
+    # (`data.dataset.stretch_shapes`, labels kept true); 0 is off (the shipped checkpoints).
+    stretch: float = 0.0
     # Forward and backward under bfloat16 autocast ("bf16"): about 1.4x the steps per second on a CPU
     # with AVX512-BF16 or AMX, at the same loss per step (benchmarks/train.py, README). Weights,
     # optimiser and EMA stay float32; sampling runs in float32. "auto" picks bf16 where the CPU (or
@@ -127,6 +130,8 @@ class TrainConfig:
             raise ValueError(f"--time-budget-min must be > 0, got {self.time_budget_min}")
         if not 0 <= self.log_std_frac <= 1:
             raise ValueError(f"--log-std-frac must be in [0, 1], got {self.log_std_frac}")
+        if not 0 <= self.stretch <= 1:
+            raise ValueError(f"--stretch must be in [0, 1], got {self.stretch}")
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite contradict each other; pass one")
         if self.init is not None and not Path(self.init).is_file():
@@ -163,6 +168,8 @@ class _LossModule(nn.Module):
 
     def forward(self, batch: Batch, generator: torch.Generator) -> torch.Tensor:
         if isinstance(self.net, ScoreNet):
+            if self.cfg.stretch > 0:
+                batch = stretch_shapes(batch, self.cfg.stretch, generator)
             # One encoder pass for the whole batch (BatchNorm sees every part); the graph part runs
             # on chunks of shapes with similar part counts, because its cost grows with P^2 of the
             # padded batch. The sum over chunks is the same loss as one padded pass.

@@ -70,11 +70,12 @@ class AssemblingModel:
         return (cond.gt6 - x) / (self.VAR + self.sde.marginal_std(t)[:, None, None] ** 2)
 
 
-def tiny_resources(assembling: bool = False, **kw) -> Resources:
-    """Three fake chairs with the tiny untrained ScoreNet, or with the AssemblingModel stand-in."""
+def tiny_resources(assembling: bool = False, category: str = "chair", **kw) -> Resources:
+    """Three fake chairs with the tiny untrained ScoreNet, or with the AssemblingModel stand-in
+    (shown as `category`'s, for the category selector)."""
     records = make_records()
     model = AssemblingModel(records) if assembling else tiny_model()
-    return Resources("chair", records, model, "tiny test model", **kw)
+    return Resources(category, records, model, "tiny test model", **kw)
 
 
 def click(button: viser.GuiButtonHandle) -> None:

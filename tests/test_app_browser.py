@@ -99,3 +99,40 @@ def test_wait_for_session_returns_once_the_link_is_applied_so_knobs_set_then_sta
         wait_until(lambda: box.input_value() == "9")
     finally:
         page.close()
+
+
+@pytest.mark.slow
+def test_the_category_selector_loads_another_model_in_the_same_tab(browser):
+    from scorepa_viz.app import start_viewer
+    from fixtures import tiny_resources
+
+    asked = []
+
+    def load(category):
+        asked.append(category)
+        if category == "lamp":
+            raise ValueError("lamp.safetensors: no such checkpoint")
+        return tiny_resources(assembling=True, category=category)
+
+    viewer = start_viewer(tiny_resources(assembling=True), host="127.0.0.1", port=0, load=load)
+    page = open_viewer(browser, viewer)
+    try:
+        chair = viewer.wait_for_session()
+        assert chair.panels.gui_category.options == ("chair", "table", "lamp")
+        chair.panels.gui_category.value = "lamp"  # as a pick in the browser does: the load fails
+        assert chair.notices[-1][0] == "Can't load lamp" and chair.panels.gui_category.value == "chair"
+        assert not chair.closed
+        chair.panels.gui_category.value = "table"
+        wait_until(lambda: chair.closed and any(s.res.category == "table" for s in viewer.sessions.values()))
+        table = viewer.wait_for_session()
+        assert table.res.category == "table" and table.panels.gui_category.value == "table"
+        page.get_by_text("· table ·", exact=False).first.wait_for(timeout=TIMEOUT_MS)  # the new panel, same tab
+        assert page.get_by_role("button", name="Sample").count() == 1  # the old panel is gone
+        page.get_by_role("button", name="Sample").click()
+        page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
+        table.panels.gui_category.value = "chair"  # back: the first model is kept, not loaded again
+        wait_until(lambda: table.closed and viewer.wait_for_session().res.category == "chair")
+        assert asked == ["lamp", "table"]
+    finally:
+        page.close()
+        viewer.stop()

@@ -284,7 +284,7 @@ def test_viewer_metrics_wrap_assembly_metrics_on_hand_checked_samples():
     pred[2, :, :3] += torch.tensor([0.5, 0.0, 0.0])  # the whole chair shifted: every contact intact
     noise = torch.randn(4, 6, generator=torch.Generator().manual_seed(1)) * torch.tensor([0.05] * 3 + [0.1] * 3)
     pred[3] = pose6_to_pose7(pose7_to_pose6(gt) + noise)
-    scd, pa, ca, qds, wqds = viewer_metrics(truth, pred)
+    scd, pa, ca, qds, wqds, failed = viewer_metrics(truth, pred)
 
     flags = truth.contact_points[..., 0] > 0.5
     n_contacts = int(flags.sum())
@@ -295,6 +295,11 @@ def test_viewer_metrics_wrap_assembly_metrics_on_hand_checked_samples():
     assert scd[0] == pytest.approx(0.0, abs=1e-9) and pa[0] == 1.0 and ca[0] == 1.0
     assert scd[1] > 1.0 and pa[1] == 0.75 and ca[1] == pytest.approx(1 - with_back / n_contacts)
     assert scd[2] > 0.01 and pa[2] == 0.0 and ca[2] == 1.0
+    # The failed contacts, each pair once: none where CA is 1; the thrown back's, with one end 3 up z.
+    assert len(failed[0]) == len(failed[2]) == 0
+    assert len(failed[1]) == with_back // 2 and failed[1].shape[1:] == (2, 3)
+    ends_z = np.sort(failed[1][:, :, 2], axis=1)
+    np.testing.assert_allclose(ends_z[:, 1] - ends_z[:, 0], 3.0, atol=0.2)
     # The conversion from AssemblyMetrics, on all samples including the noisy one.
     ref = assembly_metrics(truth.part_pcs, pred, gt, truth.geo_part_ids, truth.contact_points, truth.valid)
     np.testing.assert_allclose(scd, ref.scd.numpy())

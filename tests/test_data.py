@@ -9,7 +9,7 @@ import pytest
 import torch
 import trimesh
 
-from scorepa_viz.data.dataset import collate, instance_one_hot
+from scorepa_viz.data.dataset import collate, instance_one_hot, stretch_shapes
 from scorepa_viz.data.dgl import DGLError, iter_dgl_split
 from scorepa_viz.data.generate import generate_record, generate_records
 from scorepa_viz.data.h5format import DatasetError, ShapeFile, write_shapes
@@ -264,3 +264,19 @@ def test_bad_shapes_are_clear_errors(tmp_path, records, problem):
     with pytest.raises(DatasetError, match=needle):
         ShapeFile(path)[0]
     assert_one_line_error(run_cli("data", "preview", "--file", path, "--out", tmp_path / "g.png"), needle)
+
+
+def test_a_stretched_training_shape_assembles_into_the_stretched_truth(records):
+    """stretch_shapes keeps the labels true: the new clouds placed by the new poses are the old
+    assembly scaled per axis, rotations unchanged, and padding stays zero."""
+    batch = collate(records["chair"][:3] + records["lamp"][:1])
+    out = stretch_shapes(batch, 0.2, torch.Generator().manual_seed(0))
+    assert torch.equal(out.poses6[..., 3:], batch.poses6[..., 3:])
+    for b in range(4):
+        n = int(batch.valid[b].sum())
+        before = assembled_points(batch.part_pcs[b, :n].double().numpy(), batch.poses7[b, :n].double().numpy())
+        after = assembled_points(out.part_pcs[b, :n].double().numpy(), out.poses7[b, :n].double().numpy())
+        scale = after.reshape(-1, 3).std(0) / before.reshape(-1, 3).std(0)
+        assert np.allclose(after, before * scale, atol=1e-4)
+        assert np.all(np.abs(np.log(scale)) <= 0.2 + 1e-4) and np.ptp(scale) > 1e-3
+        assert torch.all(out.part_pcs[b, n:] == 0)

@@ -363,8 +363,35 @@ def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link
     session.panels.gui_present.value = True
     assert labels() == {LABEL_SCALE[True]} and stage._caption.font_screen_scale == CAPTION_SCALE[True]
     assert "--mantine-font-size-sm" in session.panels.gui_present_style.content
+    # the camera frames the noisy start wider, then follows the parts in as they settle
+    cam = session.target.initial_camera
+    reach = lambda: float(np.linalg.norm(np.asarray(cam.position) - np.asarray(cam.look_at)))  # noqa: E731
+    session.show_frame(1)
+    early = reach()
+    session.show_frame(session.frames - 1)
+    assert early > 1.3 * reach()
     assert "present=1" in to_query(current_state(session))
     state, problems = from_query("present=0")
     assert not problems and state.present is False
     apply_state(session, state)
     assert labels() == {LABEL_SCALE[False]} and session.panels.gui_present_style.content == ""
+
+
+def test_the_result_draws_each_samples_failed_contacts_in_red_until_unticked(session):
+    session.panels.gui_autoplay.value = False
+    run_to_end(session, k=3)
+    session.show_frame(session.frames - 1)
+    scores, lane = session.scores[0], session.stage.lanes[0]
+    assert len(scores.failed_contacts) == 3
+    assert any(len(f) for f in scores.failed_contacts)  # the untrained model misconnects something
+    for k, nodes in enumerate(lane):
+        failed = scores.failed_contacts[k]
+        assert (nodes.failed is not None) == (len(failed) > 0)
+        assert ("failed contact" in nodes.label.text) == (len(failed) > 0)
+        if len(failed):
+            np.testing.assert_allclose(nodes.failed.points, failed, atol=1e-6)
+    session.panels.gui_failed.value = False
+    assert all(n.failed is None and "failed" not in n.label.text for n in lane)
+    session.panels.gui_failed.value = True
+    session.show_frame(0)  # off the result: no metrics, no segments
+    assert all(n.failed is None for n in lane)

@@ -181,8 +181,11 @@ def test_jump_buttons_scrub_to_the_first_update_of_a_band(run):
 def test_forward_noising_draws_the_noised_truth_and_the_network_estimate_beside_it(run):
     fn = run.noising
     fn.gui_log_sigma.value = math.log10(0.5)
+    run.stage.frame_camera(force=True)
+    samples_view = np.array(run.target.initial_camera.position)
     fn.gui_show.value = True
     assert len(fn.nodes) == 2
+    assert not np.allclose(run.target.initial_camera.position, samples_view)  # aimed at the noising row
     r = fn.result
     gt6 = pose7_to_pose6(torch.from_numpy(run.shape.gt_pose7))[None]
     sigma = float(r.sigma[0])
@@ -205,6 +208,7 @@ def test_forward_noising_draws_the_noised_truth_and_the_network_estimate_beside_
     assert not torch.equal(fn.result.z, z)
     fn.gui_show.value = False
     assert fn.nodes == []
+    np.testing.assert_allclose(run.target.initial_camera.position, samples_view, atol=1e-6)  # the framing is back
 
 
 def test_export_replay_writes_one_self_contained_html_file(run, tmp_path):

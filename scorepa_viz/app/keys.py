@@ -33,8 +33,9 @@ HELP_TEXT = "\n".join((
     "- **Timeline**: scrub every update; *Play* plays the run once and rests on the result (tick "
     "*Loop* to repeat); the playback's length and pace.",
     "- **Record**: a video of this run, or a replay that plays in any browser.",
-    "- **Teaching aids**: the noisy state x or its mean x̄, trails, score arrows, the ghost of the "
-    "truth, one update split into its terms, forward noising.",
+    "- **Teaching aids**: the caption over the samples (what each step does, its equation one tick "
+    "away), presentation mode for a lecture hall, the noisy state x or its mean x̄, trails, score "
+    "arrows, the ghost of the truth, one update split into its terms, forward noising.",
     "- **Metrics**: SCD, PA and CA of each sample against the truth, QDS and WQDS across them, and "
     "what each one means.",
     "- **Step through**: one update or one phase at a time.",

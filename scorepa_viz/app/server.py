@@ -5,15 +5,15 @@ from __future__ import annotations
 import threading
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import tyro
 import viser
 
 from ..configs import SamplerFlags, Source, SourceField, given_knobs, sampler_config
-from ..constants import MAX_SAMPLES
+from ..constants import CATEGORIES, MAX_SAMPLES
 from ..data.process import ShapeRecord
 from .address import check_serve_address, url_host
 from .keys import Keys
@@ -32,7 +32,10 @@ WAKE_S = 0.2  # the main thread's sleep slices while it serves (wait_for_interru
 class Viewer:
     """A running viewer: the viser server, the shared Resources, and a Session per connected client."""
 
-    def __init__(self, server: viser.ViserServer, res: Resources, start: LinkState | None = None):
+    def __init__(self, server: viser.ViserServer, res: Resources, start: LinkState | None = None,
+                 load: Callable[[str], Resources] | None = None):
+        """load: a category's Resources (checkpoint and test split), for the tabs' category selector;
+        None offers only `res`'s category."""
         self.server = server
         self.res = res
         self.start = start or LinkState()  # what each tab opens with (the CLI's flags; the URL's on top)
@@ -41,30 +44,65 @@ class Viewer:
         self.sessions: dict[int, Session] = {}
         self.recorders: dict[int, Recorder] = {}  # the Record folder of each client's session
         self._lock = threading.Lock()
+        self._load = load
+        self._loaded: dict[str, Resources] = {res.category: res}  # each category loaded once, shared by the tabs
+        self.categories = CATEGORIES if load is not None else (res.category,)
         server.scene.set_up_direction("+y")  # our shapes are +y up
 
         @server.on_client_connect
         def _(client: viser.ClientHandle) -> None:
-            session = Session(client, res)
-            recorder = Recorder(session)
-            with self._lock:
-                self.sessions[client.client_id] = session
-                self.recorders[client.client_id] = recorder
-            Keys(session)
-            links, stills = Links(session, self.start), Stills(session)
-            with self._lock:
-                self.links[client.client_id] = links
-                self.stills[client.client_id] = stills
+            self._open(client, res, self.start)
 
         @server.on_client_disconnect
         def _(client: viser.ClientHandle) -> None:
-            with self._lock:
-                session = self.sessions.pop(client.client_id, None)
-                self.recorders.pop(client.client_id, None)
-                self.links.pop(client.client_id, None)
-                self.stills.pop(client.client_id, None)
+            session = self._forget(client)
             if session is not None:
                 session.close()
+
+    def _open(self, client: viser.ClientHandle, res: Resources, start: LinkState, page_url: str | None = None) -> None:
+        """A session of `res` for `client`, with its Record, Step, Link and Stills folders."""
+        session = Session(client, res, categories=self.categories)
+        session.on_category = lambda category: self.switch_category(client, category)
+        recorder = Recorder(session)
+        with self._lock:
+            self.sessions[client.client_id] = session
+            self.recorders[client.client_id] = recorder
+        Keys(session)
+        links = Links(session, start, read_url=page_url is None)
+        if page_url is not None:  # a category switch: the tab's address is known, its query already applied
+            links.page_url = page_url
+            links.refresh()
+        stills = Stills(session)
+        with self._lock:
+            self.links[client.client_id] = links
+            self.stills[client.client_id] = stills
+
+    def _forget(self, client: viser.ClientHandle) -> Session | None:
+        with self._lock:
+            session = self.sessions.pop(client.client_id, None)
+            self.recorders.pop(client.client_id, None)
+            self.links.pop(client.client_id, None)
+            self.stills.pop(client.client_id, None)
+        return session
+
+    def switch_category(self, client: viser.ClientHandle, category: str) -> None:
+        """Give the tab a fresh session of `category` (its model and test split, loaded once), without a restart."""
+        old = self.sessions.get(client.client_id)
+        try:
+            res = self._loaded.get(category) or self._load(category)
+        except (ValueError, OSError) as e:  # a missing or bad checkpoint: say so, keep the tab as it was
+            if old is not None:
+                old.notify(f"Can't load {category}", str(e), error=True)
+                old.set_quietly(old.panels.gui_category, old.res.category)
+            return
+        self._loaded[category] = res
+        page_url = self.links[client.client_id].page_url if client.client_id in self.links else None
+        session = self._forget(client)
+        if session is not None:
+            session.close()
+        client.gui.reset()
+        client.scene.reset()
+        self._open(client, res, LinkState(), page_url=page_url or "")
 
     @property
     def url(self) -> str:
@@ -103,14 +141,16 @@ class Viewer:
         self.server.stop()
 
 
-def start_viewer(res: Resources, host: str = "127.0.0.1", port: int = 8080, start: LinkState | None = None) -> Viewer:
-    """Serve `res` on host:port, or the next free port (said in the terminal); each tab opens with `start`."""
+def start_viewer(res: Resources, host: str = "127.0.0.1", port: int = 8080, start: LinkState | None = None,
+                 load: Callable[[str], Resources] | None = None) -> Viewer:
+    """Serve `res` on host:port, or the next free port (said in the terminal); each tab opens with
+    `start`; `load` gives the other categories' Resources for the tabs' category selector."""
     # A tab closed mid-playback: its session's player may update the GUI once more before the disconnect
     # closes the session, and viser warns in the terminal for each such update. It is not a fault.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
     guard_http_paths()  # a 300-character URL segment is a 414, not viser's HTTP 500
     server = viser.ViserServer(host=host, port=port, label="Score-PA viewer", verbose=False)
-    viewer = Viewer(server, res, start)
+    viewer = Viewer(server, res, start, load)
     if port != 0 and server.get_port() != port:
         print(f"port {port} is in use; using port {server.get_port()} instead", flush=True)
     return viewer
@@ -162,7 +202,13 @@ def run_viewer(config: ViewConfig = ViewConfig(), *, block: bool = True,
     res = load_resources(config.source, shapes=shapes, samples=config.samples, max_fps=config.max_fps,
                          sampler=sampler_config(config.sampler, category))
     res.check_shape(config.shape)
-    viewer = start_viewer(res, config.host, config.port, config.start_state())
+    src = config.source
+    # The category selector switches between the shipped models and test splits; a tab of a given
+    # checkpoint, data file or shape list keeps its category.
+    shipped = shapes is None and src.checkpoint is None and src.data is None and src.bglobal_checkpoint is None
+    load = (lambda c: load_resources(replace(src, category=c), samples=config.samples, max_fps=config.max_fps,
+                                     sampler=sampler_config(config.sampler, c))) if shipped else None
+    viewer = start_viewer(res, config.host, config.port, config.start_state(), load)
     try:  # the print too: a Ctrl-C the instant the address is read may land before the wait
         print(f"Score-PA viewer ({category}, {len(res.shapes)} test shapes): open {viewer.url}", flush=True)
         if block:

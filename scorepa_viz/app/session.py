@@ -23,6 +23,7 @@ import threading
 import time
 import traceback
 from dataclasses import replace
+from typing import Callable
 
 import viser
 
@@ -48,7 +49,7 @@ EVENTS_KEPT = 200  # thread starts and stops kept (`events`)
 class Session:
     """The state, GUI (`self.panels.gui_*`) and scene (`self.stage`) of one client (or, in tests, of the server)."""
 
-    def __init__(self, target: viser.ClientHandle | viser.ViserServer, res: Resources):
+    def __init__(self, target: viser.ClientHandle | viser.ViserServer, res: Resources, categories: tuple[str, ...] = ()):
         self.target = target
         self.scene = target.scene
         self.res = res
@@ -63,6 +64,7 @@ class Session:
         self._task = Background("record", self, join_s=40.0)
         self._rng = random.Random()
         self.closed = False
+        self.on_category: Callable[[str], None] | None = None  # the Viewer's switch for the Category selector
 
         self.shape: PreparedShape | None = None
         self.recordings: list[RunTrace] = []
@@ -79,7 +81,7 @@ class Session:
         self.panels = Panels(target.gui, category=res.category, n_shapes=len(res.shapes), model_label=res.model_label,
                              defaults=res.initial_config(), k=res.default_k,
                              has_meshes=res.has_meshes, has_bglobal=res.bglobal is not None,
-                             part_counts=res.part_counts())
+                             part_counts=res.part_counts(), categories=categories or (res.category,))
         self.stage = Stage(target, self.panels)
         self.charts = Charts(target.gui, self.panels, self)
         wire_controls(self)
@@ -202,8 +204,7 @@ class Session:
                 self.charts.follow(recs, self.scores, frame)
             self.frame = frame
 
-    def present(self, on: bool) -> None:
-        """Presentation mode on or off: large caption, labels and panel font; the camera re-fits."""
+    def present(self, on: bool) -> None:  # presentation mode: large caption, labels, panel font; re-framed
         with self.drawing:
             self.panels.show_presentation(on, self.target.gui, self.set_quietly)
             self.stage.apply_presentation()

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from ..geometry import pose6_to_pose7
-from ..metrics import QDS_TAU, MetricsCancelled, assembly_metrics, qds_wqds, shape_chamfer
+from ..metrics import QDS_TAU, MetricsCancelled, assembly_metrics, contact_checks, qds_wqds, shape_chamfer
 from ..samplers import SamplerConfig, Step
 
 PHASE_LABELS = {
@@ -191,6 +191,9 @@ class RunScores:
     best: int
     curve_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     curve_scd: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    # Per sample, its failed contacts (C_k, 2, 3): the two contact points of each pair whose ends
+    # landed apart (CA's test failed), placed by the matched poses in the assembly's frame.
+    failed_contacts: tuple[np.ndarray, ...] = ()
 
 
 class Cancelled(Exception):
@@ -212,7 +215,11 @@ def viewer_metrics(truth: ShapeTruth, pose7: torch.Tensor, cancelled=lambda: Fal
         raise Cancelled from None
     qds, wqds = qds_wqds(m.scd_between, m.ca)
     pa = m.part_correct.sum(-1).double() / max(m.n_parts, 1)
-    return m.scd.double().numpy(), pa.numpy(), m.ca.double().numpy(), float(qds), float(wqds)
+    c = contact_checks(truth.contact_points, m.matched_pose7, truth.valid, sym=truth.sym)
+    once = c.i < c.j  # (C,)
+    ends = torch.stack([c.at_i, c.at_j], dim=2)  # (K, C, 2, 3)
+    failed = tuple(ends[k][once & ~c.ok[k]].float().numpy() for k in range(ends.shape[0]))
+    return m.scd.double().numpy(), pa.numpy(), m.ca.double().numpy(), float(qds), float(wqds), failed
 
 
 def quick_scd(truth: ShapeTruth, pose7: torch.Tensor, points: int) -> np.ndarray:
@@ -240,7 +247,7 @@ def score_recording(rec: RunTrace, truth: ShapeTruth, frames: np.ndarray, curve_
     point is the exact final SCD. Raises Cancelled when `cancelled()` turns true part-way.
     """
     last = rec.n_frames - 1
-    scd, pa, ca, qds, wqds = viewer_metrics(truth, pose6_to_pose7(rec.x_mean[last]), cancelled=cancelled)
+    scd, pa, ca, qds, wqds, failed = viewer_metrics(truth, pose6_to_pose7(rec.x_mean[last]), cancelled=cancelled)
     curve = np.zeros((len(frames), scd.shape[0]))
     for row, f in enumerate(frames):
         f = min(int(f), last)
@@ -250,7 +257,7 @@ def score_recording(rec: RunTrace, truth: ShapeTruth, frames: np.ndarray, curve_
         if cancelled():
             raise Cancelled
         curve[row] = quick_scd(truth, pose6_to_pose7(rec.x_mean[f]), curve_points)
-    return RunScores(scd, pa, ca, qds, wqds, int(np.argmin(scd)), np.asarray(frames), curve)
+    return RunScores(scd, pa, ca, qds, wqds, int(np.argmin(scd)), np.asarray(frames), curve, failed)
 
 
 def format_scores(name: str, s: RunScores) -> str:

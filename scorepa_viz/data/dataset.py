@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import torch
 
 from ..constants import INSTANCE_DIM
-from ..geometry import pose7_to_pose6
+from ..geometry import euler_to_matrix, pose7_to_pose6
 from .h5format import ShapeFile
 from .process import MAX_PARTS, ShapeRecord, symmetry_of
 
@@ -37,6 +37,27 @@ class Batch:
 
     def to(self, device) -> "Batch":
         return Batch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+
+def stretch_shapes(batch: Batch, log_range: float, generator: torch.Generator | None = None) -> Batch:
+    """Training augmentation: each shape stretched along each world axis by its own factor
+    exp(U(-log_range, log_range)), with every label kept true.
+
+    A part's assembled points are R_i p + t_i; for the stretched shape S (R_i p + t_i) =
+    R_i (R_i^T S R_i p) + S t_i, so each part keeps its rotation, its translation is scaled, and its
+    canonical cloud is deformed in its own frame by R_i^T S R_i. Part order, instance labels and
+    equivalences are unchanged; contact points and symmetry flags, which training does not read,
+    are left as they were. No rotation about the up axis: the data's shapes face one way, and the
+    metrics compare poses in that frame.
+    """
+    B = batch.poses6.shape[0]
+    scale = torch.exp((torch.rand(B, 3, generator=generator) * 2 - 1) * log_range).to(batch.poses6)  # (B, 3)
+    rot = euler_to_matrix(batch.poses6[..., 3:])  # (B, P, 3, 3)
+    deform = rot.transpose(-1, -2) @ (scale[:, None, :, None] * rot)  # R^T S R: (B, P, 3, 3)
+    part_pcs = batch.part_pcs @ deform.transpose(-1, -2).to(batch.part_pcs)  # rows p^T -> (M p)^T
+    t = batch.poses6[..., :3] * scale[:, None, :]
+    return replace(batch, part_pcs=part_pcs, poses6=torch.cat([t, batch.poses6[..., 3:]], -1),
+                   poses7=torch.cat([t.to(batch.poses7), batch.poses7[..., 3:]], -1))
 
 
 def instance_one_hot(geo_part_ids: np.ndarray, dim: int = INSTANCE_DIM) -> np.ndarray:

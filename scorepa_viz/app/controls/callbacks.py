@@ -118,6 +118,20 @@ def _wire_run_and_display(session, unless_quiet) -> None:
         handle.on_update(on_display)
     for handle in (p.gui_traces, p.gui_arrows, p.gui_poses):
         handle.on_update(lambda _: session.show_frame(session.frame))
+    def on_category(_) -> None:
+        wanted = p.gui_category.value
+        if not session.is_quiet() and session.on_category is not None and wanted != session.res.category:
+            session.on_category(wanted)
+
+    p.gui_category.on_update(on_category)
+
+    def on_failed(_) -> None:
+        with session.drawing:
+            if session.revealed and session.scores:
+                session.stage.mark_scores(session.scores)
+
+    p.gui_failed.on_update(on_failed)
+
     def on_present(_) -> None:
         session.present(bool(p.gui_present.value))
 

@@ -80,7 +80,8 @@ class Panels:
     """All controls of one session, built into `gui` (a client's or the server's GuiApi)."""
 
     def __init__(self, gui: viser.GuiApi, *, category: str, n_shapes: int, model_label: str,
-                 defaults: SamplerConfig, k: int, has_meshes: bool, has_bglobal: bool, part_counts=()):
+                 defaults: SamplerConfig, k: int, has_meshes: bool, has_bglobal: bool, part_counts=(),
+                 categories: tuple[str, ...] = ()):
         self.gui_header = gui.add_markdown(f"**Score-PA part assembly** · {category} · {n_shapes} test shapes\n\n{model_label}")
         # Sample and its status first: they must be in view on a laptop screen without scrolling.
         self.gui_sample = gui.add_button("Sample", color="blue", icon=viser.Icon.PLAYER_PLAY,
@@ -89,7 +90,8 @@ class Panels:
         self.gui_status = gui.add_markdown("**Status:** idle")
         self.gui_help = gui.add_button("? Help", hint="The keys, and what each folder is for")
 
-        self._shape_folder(gui, n_shapes, has_meshes, has_bglobal, list(part_counts))
+        self._shape_folder(gui, category, tuple(categories) or (category,), n_shapes, has_meshes, has_bglobal,
+                           list(part_counts))
         self._sampler_folder(gui, defaults, k)
         self._progress_folder(gui)
         self._timeline_folder(gui)
@@ -97,9 +99,12 @@ class Panels:
         self._teaching_folder(gui)
         self._metrics_folder(gui)
 
-    def _shape_folder(self, gui: viser.GuiApi, n_shapes: int, has_meshes: bool, has_bglobal: bool,
-                      part_counts: list[int]) -> None:
+    def _shape_folder(self, gui: viser.GuiApi, category: str, categories: tuple[str, ...], n_shapes: int,
+                      has_meshes: bool, has_bglobal: bool, part_counts: list[int]) -> None:
         with gui.add_folder("Shape"):
+            self.gui_category = gui.add_dropdown("Category", categories, initial_value=category,
+                                                 disabled=len(categories) < 2,
+                                                 hint="Load another category's model and test shapes (no restart)")
             # A one-shape file still gets a usable slider: max must exceed min.
             self.gui_shape = gui.add_slider("Shape index", min=0, max=max(n_shapes - 1, 1), step=1, initial_value=0,
                                             disabled=n_shapes < 2)
@@ -199,6 +204,9 @@ class Panels:
     def _metrics_folder(self, gui: viser.GuiApi) -> None:
         self.metrics_folder = gui.add_folder("Metrics")
         with self.metrics_folder:
+            self.gui_failed = gui.add_checkbox("Failed contacts in red", True,
+                                               hint="On the result: a red segment between the two contact points "
+                                                    "of each contact a sample got wrong (what CA counts)")
             with gui.add_folder("What the metrics mean", expand_by_default=False):
                 self.gui_metrics_help = gui.add_markdown(METRIC_HELP)
             self.gui_metrics = gui.add_markdown("")

@@ -66,6 +66,9 @@ def add_part_node(scene: viser.SceneApi, name: str, geom: PartGeometry, color: n
                                  point_size=POINT_SIZE, point_shape="circle")
 
 
+FAILED_RGB = (220, 30, 30)  # a failed contact's segment, between where its two contact points landed
+
+
 class AssemblyNodes:
     """Scene nodes of one assembly under `root`: P parts, a fading trace, score arrows and a label.
 
@@ -83,6 +86,7 @@ class AssemblyNodes:
         self.label = scene.add_label(f"{root}/label", label, position=(0.0, label_y, 0.0),
                                      anchor="bottom-center", font_screen_scale=0.8)
         self.trace = None
+        self.failed: viser.LineSegmentsHandle | None = None  # the red failed contacts (`set_failed_contacts`)
         self.trace_len = 0
         if trace_len > 1:
             self.resize_trace(scene, trace_len)
@@ -153,6 +157,17 @@ class AssemblyNodes:
         vectors = vectors * np.minimum(1.0, MAX_ARROW / np.maximum(length, 1e-9))
         self.arrows.points = np.stack([starts, starts + vectors], axis=1).astype(np.float32)
         self.arrows.visible = True
+
+    def set_failed_contacts(self, scene: viser.SceneApi, segments: np.ndarray | None) -> None:
+        """segments: (C, 2, 3) the two contact points of each failed contact in this assembly's frame,
+        drawn as red segments; None (or none failed) hides them."""
+        if self.failed is not None:
+            self.failed.remove()
+            self.failed = None
+        if segments is not None and len(segments):
+            seg = np.asarray(segments, np.float32)
+            self.failed = scene.add_line_segments(f"{self.root}/failed", seg, colors=FAILED_RGB, thickness=4.0,
+                                                  thickness_units="screen")
 
     def remove(self) -> None:
         self.frame.remove()  # removing a node removes its subtree

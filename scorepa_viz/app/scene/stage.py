@@ -44,6 +44,10 @@ POSES_SHOWN = {False: "*Shown: each update's noise-free mean x̄, the state befo
 # caption about 22 px (36 px presenting), the assemblies' labels about 11 px (21 px presenting).
 CAPTION_SCALE = {False: 1.6, True: 2.6}
 LABEL_SCALE = {False: 0.8, True: 1.5}
+# Presentation mode's camera follows the noise in: at noise level σ it also frames FOLLOW_SIGMA σ
+# beyond the layout (where most parts of the noise-free mean x̄ are), at most FOLLOW_CAP layouts.
+FOLLOW_SIGMA = 1.0
+FOLLOW_CAP = 1.0
 CAPTION_RISE = 0.55  # how far above the samples' labels the narration sits (shape units)
 
 
@@ -65,6 +69,8 @@ class Stage:
         self._box: tuple | None = None  # (shape, lo, hi): shape_box of the shape shown
         self._caption: viser.LabelHandle | None = None  # the narration over the samples (`narrate`)
         self._caption_state: tuple | None = None  # (text, position) it was last given
+        self._sigma_shown: float | None = None  # σ(t) of the frame on show, for presentation mode's camera
+        self._watching_resize = False
 
     # -- references --------------------------------------------------------------------------------
     def show_shape(self, shape: PreparedShape) -> None:
@@ -136,10 +142,14 @@ class Stage:
         if "bglobal" in self.refs and layout.bglobal is not None:
             self.refs["bglobal"].frame.position = tuple(layout.bglobal)
 
-    def fit_camera(self, aspect: float, fov: float, panel: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """(position, look_at) fitting the whole layout, labels included, into a viewport of `aspect`
-        (width / height) and vertical `fov` (radians), leaving the right `panel` share of its width free."""
-        return sc.fit_camera(self.layout().corners(), aspect, fov, ndc_x=(-0.95, 0.95 - 2 * panel))
+    def fit_camera(self, aspect: float, fov: float, panel: float = 0.0, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(position, look_at) fitting the whole layout, labels included (and `margin` around it), into a
+        viewport of `aspect` (width / height) and vertical `fov` (radians), the right `panel` share free."""
+        corners = self.layout().corners()
+        lo, hi = corners.min(0) - margin, corners.max(0) + margin
+        if margin:
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        return sc.fit_camera(corners, aspect, fov, ndc_x=(-0.95, 0.95 - 2 * panel))
 
     def apply_visibility(self) -> None:
         ref = self.panels.gui_reference.value
@@ -162,26 +172,34 @@ class Stage:
         self._ground = self.scene.add_grid("/ground", width=width, height=depth, plane="xz", cell_size=0.25,
                                            section_size=1.0, position=(cx, self.shape.ground_y, cz))
 
-    def frame_camera(self, force: bool = False) -> None:
-        """Point the camera at the whole layout when the layout changed (or when asked)."""
+    def frame_camera(self, force: bool = False, sigma: float | None = None) -> None:
+        """Point the camera at the whole layout when the layout or the canvas changed (or when asked).
+
+        sigma: in presentation mode, widen the view by the noise level shown (`follow_margin`), so
+        the early, noisy frames keep their parts in view and the camera follows them in as they settle.
+        """
         if self.shape is None:
             return
         aspect, fov, panel = self._viewport()
-        layout = self.layout()
-        key = (layout.corners().round(3).tobytes(), aspect, fov)  # a new shape, K, row or reference re-frames
+        corners = self.layout().corners()
+        margin = self.follow_margin(corners, sigma) if sigma is not None and self.presenting() else 0.0
+        key = (corners.round(3).tobytes(), aspect, fov, margin)  # a new shape, K, row, reference or σ re-frames
         if key == self._camera_key and not force:
             return
         self._camera_key = key
-        position, look_at = self.fit_camera(aspect, fov, panel)
-        if isinstance(self.target, viser.ClientHandle):
-            # Position first: the client moves the look-at point along with a position change.
-            self.target.camera.fov = fov
-            self.target.camera.position = position
-            self.target.camera.look_at = look_at
-        else:
-            self.target.initial_camera.fov = fov
-            self.target.initial_camera.position = position
-            self.target.initial_camera.look_at = look_at
+        position, look_at = self.fit_camera(aspect, fov, panel, margin)
+        camera = self.target.camera if isinstance(self.target, viser.ClientHandle) else self.target.initial_camera
+        camera.fov = fov
+        camera.position = position  # position first: the client moves the look-at point along with it
+        camera.look_at = look_at
+
+    @staticmethod
+    def follow_margin(corners: np.ndarray, sigma: float) -> float:
+        """How far beyond the layout the view reaches at noise level sigma: FOLLOW_SIGMA σ, at most
+        FOLLOW_CAP times the layout's size, in steps of a twentieth of it (fewer camera moves)."""
+        size = float((corners.max(0) - corners.min(0)).max())
+        step = size / 20
+        return round(min(FOLLOW_SIGMA * sigma, FOLLOW_CAP * size) / step) * step
 
     def _viewport(self) -> tuple[float, float, float]:
         """(aspect, vertical fov, share of the width under the GUI panel) of the client's canvas.
@@ -281,6 +299,9 @@ class Stage:
             lines.append((f"**{rec.name}** " if len(recs) > 1 else "") + rec.readout(j))
         lines.append(POSES_SHOWN[noisy])
         self.narrate(recs, frame)
+        if self.presenting() and recs:
+            self._sigma_shown = float(recs[0].sigma[min(frame, recs[0].n_frames - 1)])
+            self.frame_camera(sigma=self._sigma_shown)
         return lines
 
     def presenting(self) -> bool:
@@ -294,6 +315,12 @@ class Stage:
                 nodes.label.font_screen_scale = LABEL_SCALE[on]
         if self._caption is not None and self._caption.font_screen_scale != CAPTION_SCALE[on]:
             self._caption.font_screen_scale = CAPTION_SCALE[on]
+        if on and not self._watching_resize and isinstance(self.target, viser.ClientHandle):
+            # The browser reports its canvas with each camera message: a resized window re-fits
+            # (frame_camera's key holds the aspect); an orbit alone leaves the key, and the view, as it is.
+            self._watching_resize = True
+            self.target.camera.on_update(
+                lambda _: self.frame_camera(sigma=self._sigma_shown) if self.presenting() else None)
 
     def narrate(self, recs: list[RunTrace], frame: int) -> None:
         """The caption over the samples: what the update shown does (trace.NARRATION), in large type;
@@ -343,8 +370,12 @@ class Stage:
             several = len(lane) > 1  # a best of one is no information
             for k, nodes in enumerate(lane):
                 star = "★ best · " if several and k == s.best else ""
+                failed = s.failed_contacts[k] if k < len(s.failed_contacts) else None
+                shown = failed is not None and len(failed) > 0 and bool(self.panels.gui_failed.value)
                 nodes.label.text = (f"{star}{self.sample_label(l, k)}\n"
-                                    f"SCD {s.scd[k]:.4f}\nPA {100 * s.pa[k]:.0f}% · CA {100 * s.ca[k]:.0f}%")
+                                    f"SCD {s.scd[k]:.4f}\nPA {100 * s.pa[k]:.0f}% · CA {100 * s.ca[k]:.0f}%"
+                                    + (f"\n{len(failed)} failed contact{'s' * (len(failed) > 1)} (red)" if shown else ""))
+                nodes.set_failed_contacts(self.scene, failed if shown else None)
             self._best[l].points = self._best_points(self.layout(), l, s.best)
             self._best[l].visible = several
 
@@ -353,6 +384,7 @@ class Stage:
         for l, lane in enumerate(self.lanes):
             for k, nodes in enumerate(lane):
                 nodes.label.text = self.sample_label(l, k)
+                nodes.set_failed_contacts(self.scene, None)
         for marker in self._best:
             marker.visible = False
 

@@ -75,6 +75,8 @@ class ForwardNoising:
             if not self.gui_show.value or s.shape is None or s.closed:
                 self._remove()
                 self.gui_readout.content = "Shows x_t = x_0 + σ z and x̂_0 = x_t + σ² S(x_t, t)."
+                if frame and s.shape is not None and not s.closed:  # unticked: the samples' framing comes back
+                    s.stage.frame_camera(force=True)
                 return
             if rebuild or not self.nodes or self.nodes[0].root != self._root(s.shape, 0):
                 self._build(s.shape)
