@@ -116,6 +116,9 @@ class TrainConfig:
     # Augmentation: each training shape stretched per world axis by exp(U(-stretch, stretch))
     # (`data.dataset.stretch_shapes`, labels kept true); 0 is off (the shipped checkpoints).
     stretch: float = 0.0
+    # The batch's part-count mix: shapes drawn with probability proportional to (part count) ** this,
+    # so that many-part shapes (where samples fail most) come more often; 0 draws every shape alike.
+    part_count_power: float = 0.0
     # Forward and backward under bfloat16 autocast ("bf16"): about 1.4x the steps per second on a CPU
     # with AVX512-BF16 or AMX, at the same loss per step (benchmarks/train.py, README). Weights,
     # optimiser and EMA stay float32; sampling runs in float32. "auto" picks bf16 where the CPU (or
@@ -130,6 +133,8 @@ class TrainConfig:
             raise ValueError(f"--time-budget-min must be > 0, got {self.time_budget_min}")
         if not 0 <= self.log_std_frac <= 1:
             raise ValueError(f"--log-std-frac must be in [0, 1], got {self.log_std_frac}")
+        if not 0 <= self.part_count_power <= 4:
+            raise ValueError(f"--part-count-power must be in [0, 4], got {self.part_count_power}")
         if not 0 <= self.stretch <= 1:
             raise ValueError(f"--stretch must be in [0, 1], got {self.stretch}")
         if self.resume and self.overwrite:
@@ -408,7 +413,11 @@ def _draw_batch(records, cfg: TrainConfig, gen: torch.Generator, rank: int, step
     """The batch of `step`: shapes drawn with replacement, parts shuffled, `encoder_points` points per part."""
     n_points = cfg.score_net.encoder_points if cfg.model == "score" else cfg.bglobal_net.encoder_points
     gen.manual_seed(hash((cfg.seed, rank, step)) % (2**63))
-    idx = torch.randint(len(records), (cfg.optim.batch_size,), generator=gen).tolist()
+    if cfg.part_count_power:  # shapes drawn with probability proportional to (part count) ** power
+        weights = torch.tensor([float(r.num_parts) for r in records]) ** cfg.part_count_power
+        idx = torch.multinomial(weights, cfg.optim.batch_size, replacement=True, generator=gen).tolist()
+    else:
+        idx = torch.randint(len(records), (cfg.optim.batch_size,), generator=gen).tolist()
     batch = collate([records[i] for i in idx], shuffle=True, generator=gen)
     keep = torch.randperm(batch.part_pcs.shape[2], generator=gen)[:n_points]
     batch.part_pcs = batch.part_pcs[:, :, keep]

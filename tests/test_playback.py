@@ -16,7 +16,7 @@ import viser
 from scorepa_viz.app import Session
 from scorepa_viz.app.pacing import FINAL_SHARE, PACES, paced_frames, video_frames
 from scorepa_viz.app.capture.captions import Caption, annotate, caption
-from scorepa_viz.app.trace import PHASE_LABELS, RunScores, format_scores, narrate_rows, narration
+from scorepa_viz.app.trace import PHASE_LABELS, RunScores, format_scores, narrate_rows, narration, wrapped
 from scorepa_viz.samplers import SamplerConfig
 from scorepa_viz.sde import VESDE
 
@@ -320,9 +320,10 @@ def test_the_caption_says_what_each_stage_does_and_holds_still_through_a_step(se
     # the viewer shows it over the samples, with the equation when asked, and hides it when unticked
     p = session.panels
     session.show_frame(c)
-    assert session.stage._caption.text == narration(rec, c) and session.stage._caption.visible
+    assert session.stage._caption.text == wrapped(narration(rec, c)) and session.stage._caption.visible
+    assert max(len(line) for line in session.stage._caption.text.split("\n")) <= 72  # fits a laptop's view
     p.gui_equation.value = True
-    assert session.stage._caption.text == narration(rec, c, equation=True)
+    assert session.stage._caption.text == wrapped(narration(rec, c, equation=True))
     p.gui_caption.value = False
     assert not session.stage._caption.visible
 

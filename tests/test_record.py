@@ -377,10 +377,11 @@ def test_a_replay_plays_once_and_rests_on_the_result_unless_asked_to_loop(record
         page.goto(url + "?loop=1")
         page.locator('[role="slider"][aria-valuemax]').first.wait_for(state="attached", timeout=TIMEOUT_MS)
         seen, start = [], time.monotonic()
-        while time.monotonic() - start < end + 3.0:
+        # end + 8 s: the player starts once the scene has loaded, seconds after its bar appears on a busy machine
+        while time.monotonic() - start < end + 8.0 and not any(b < a for a, b in zip(seen, seen[1:])):
             seen.append(_player_position(page)[0])
             time.sleep(0.1)
-        assert any(b < a for a, b in zip(seen, seen[1:])), "with ?loop=1 it should start over"
+        assert any(b < a for a, b in zip(seen, seen[1:])), ("with ?loop=1 it should start over", end, seen[::5])
     finally:
         page.close()
 

@@ -259,3 +259,23 @@ def test_init_from_another_categorys_checkpoint_is_refused(train_file, tmp_path)
             "--init", first / "chair.safetensors", *TINY)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "chair" in r.stderr
+
+
+def test_the_part_count_mix_draws_many_part_shapes_more_often_and_bad_mixes_are_refused():
+    from scorepa_viz.train import TrainConfig, _draw_batch
+
+    records = list(generate_records("chair", 12, seed=1))
+    counts = torch.tensor([r.num_parts for r in records], dtype=torch.float64)
+    gen = torch.Generator()
+
+    def mean_parts(cfg):
+        drawn = [_draw_batch(records, cfg, gen, 0, step, torch.device("cpu")).valid.sum(1) for step in range(40)]
+        return float(torch.cat(drawn).double().mean())
+
+    uniform, weighted = mean_parts(TrainConfig()), mean_parts(TrainConfig(part_count_power=2.0))
+    assert abs(uniform - counts.mean()) < 1.0  # every shape alike
+    expected = float((counts**3).sum() / (counts**2).sum())  # E[P] under p ∝ P^2
+    assert weighted > uniform + 1.0 and abs(weighted - expected) < 1.0
+    for bad in (TrainConfig(part_count_power=-1.0), TrainConfig(stretch=1.5)):
+        with pytest.raises(ValueError, match="must be in"):
+            bad.validate()

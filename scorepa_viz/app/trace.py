@@ -9,6 +9,7 @@ No viser here: the session draws from it, tests read it.
 from __future__ import annotations
 
 import math
+import textwrap
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -62,6 +63,12 @@ def narration(rec: "RunTrace", frame: int, equation: bool = False) -> str:
     plain, eq = NARRATION.get(key, (PHASE_LABELS.get(phase, phase), ""))
     plain = plain.format(k=int(rec.step[j]) + 1, N=rec.config.steps, C_F=rec.config.final_corrector_steps)
     return f"{plain}\n{eq}" if equation and eq else plain
+
+
+def wrapped(text: str, width: int = 72) -> str:
+    """`text` with each of its lines broken at spaces into lines of at most `width` characters: a 3D
+    label is one line per line break, and the caption's longest sentence is wider than a laptop."""
+    return "\n".join(textwrap.fill(line, width) for line in text.split("\n"))
 
 
 def narrate_rows(recs: list["RunTrace"], frame: int, equation: bool = False) -> str:

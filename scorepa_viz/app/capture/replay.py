@@ -40,7 +40,7 @@ import viser
 from ...atomic import atomic_path
 from ...signals import on_exit
 from ..address import url_host
-from ..trace import Cancelled
+from ..trace import Cancelled, wrapped
 from ..resources import Resources
 from ..session import Session
 from .captions import caption, run_title
@@ -215,7 +215,7 @@ def record_replay(session: Session, every: int = 1, fps: float = 30.0, hold_s: f
             with server.atomic():
                 player.show_frame(f)
                 cap = caption(recs, f, title, equation)
-                label.text = "\n".join((cap.title,) + cap.lines + (cap.narration,))
+                label.text = "\n".join((cap.title,) + cap.lines + (wrapped(cap.narration),))
 
         show(int(frames[0]))
         serializer = server.get_scene_serializer()  # snapshot of the scene at the first frame, then every change

@@ -163,12 +163,12 @@ def _video_view(session: Session):
     scene's caption (the video draws the narration as its subtitle, `annotate`); afterwards both are
     back, and the tab shows the frame it showed before."""
     p = session.panels
-    back_to, before = session.frame, {h: h.value for h in (p.gui_traces, p.gui_caption)}
-    for handle in before:
+    back_to, before = session.frame, [(h, h.value) for h in (p.gui_traces, p.gui_caption)]  # handles don't hash
+    for handle, _ in before:
         session.set_quietly(handle, False)
     try:
         yield
     finally:
-        for handle, value in before.items():
+        for handle, value in before:
             session.set_quietly(handle, value)
         session.show_frame(back_to)

@@ -18,7 +18,7 @@ from ...geometry import apply_pose7
 from . import nodes as sc
 from ..pacing import FINAL_PHASES
 from ..controls.layout import DRAW_OPTIONS, POSE_OPTIONS, Panels
-from ..trace import RunTrace, RunScores, narrate_rows
+from ..trace import RunTrace, RunScores, narrate_rows, wrapped
 from ..resources import PreparedShape
 
 
@@ -40,10 +40,11 @@ POSES_SHOWN = {False: "*Shown: each update's noise-free mean x̄, the state befo
                True: "*Shown: the SDE's state x itself, noise included.*"}
 
 
-# Label sizes against viser's default label (about 14 px), off and on in presentation mode: the
-# caption about 22 px (36 px presenting), the assemblies' labels about 11 px (21 px presenting).
-CAPTION_SCALE = {False: 1.6, True: 2.6}
-LABEL_SCALE = {False: 0.8, True: 1.5}
+# Label sizes against viser's default (about 14 px), off / on in presentation mode: caption 22 / 31 px
+# (wrapped narrower), the assemblies' labels 11 / 17 px (larger collide in six columns at 1280 x 720).
+CAPTION_SCALE = {False: 1.6, True: 2.2}
+CAPTION_CHARS = {False: 72, True: 44}
+LABEL_SCALE = {False: 0.8, True: 1.2}
 # Presentation mode's camera follows the noise in: at noise level σ it also frames FOLLOW_SIGMA σ
 # beyond the layout (where most parts of the noise-free mean x̄ are), at most FOLLOW_CAP layouts.
 FOLLOW_SIGMA = 1.0
@@ -69,8 +70,7 @@ class Stage:
         self._box: tuple | None = None  # (shape, lo, hi): shape_box of the shape shown
         self._caption: viser.LabelHandle | None = None  # the narration over the samples (`narrate`)
         self._caption_state: tuple | None = None  # (text, position) it was last given
-        self._sigma_shown: float | None = None  # σ(t) of the frame on show, for presentation mode's camera
-        self._watching_resize = False
+        self._sigma_shown, self._watching_resize = None, False  # presentation mode's camera: σ(t) on show, resize hook
 
     # -- references --------------------------------------------------------------------------------
     def show_shape(self, shape: PreparedShape) -> None:
@@ -304,7 +304,7 @@ class Stage:
             self.frame_camera(sigma=self._sigma_shown)
         return lines
 
-    def presenting(self) -> bool:
+    def presenting(self) -> bool:  # presentation mode
         return bool(self.panels.gui_present.value)
 
     def apply_presentation(self) -> None:
@@ -326,7 +326,8 @@ class Stage:
         """The caption over the samples: what the update shown does (trace.NARRATION), in large type;
         one line per row when the rows are in different phases (PC beside FPC)."""
         p = self.panels
-        text = narrate_rows(recs, frame, bool(p.gui_equation.value)) if p.gui_caption.value and self.lanes else ""
+        said = narrate_rows(recs, frame, bool(p.gui_equation.value)) if p.gui_caption.value and self.lanes else ""
+        text = wrapped(said, CAPTION_CHARS[self.presenting()])
         origins = self.layout().samples if self.shape is not None else np.zeros((1, 1, 3))  # (lanes, K, 3)
         y = (self.shape.label_y if self.shape is not None else 0.0) + CAPTION_RISE
         position = (float(origins[..., 0].mean()), float(y), float(origins[..., 2].min()))
