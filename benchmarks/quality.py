@@ -60,6 +60,8 @@ RECIPES = {
                          {"score_net": replace(CPU_MODEL, net="attention", relative_bias=False)}),
     "stretch_0.15": ("each training shape stretched per axis by up to 15 % (labels kept true; shipped: none)",
                      {"stretch": 0.15}),
+    "attention_stretch": ("part attention, and each training shape stretched per axis by up to 15 %",
+                          {"score_net": replace(CPU_MODEL, net="attention"), "stretch": 0.15}),
     "many_parts": ("shapes drawn with probability proportional to their part count (shipped: uniform)",
                    {"part_count_power": 1.0}),
     "ema_0.9995": ("EMA decay 0.9995 (shipped: 0.999)", {"optim": replace(OptimConfig(), ema_decay=0.9995)}),

@@ -405,11 +405,22 @@ class ScoreNet(nn.Module):
         return h / (std[:, None, None] + 1e-7)
 
     def score_attention(self, poses: torch.Tensor, t: torch.Tensor, cond: Condition) -> torch.Tensor:
-        """`score` of the part-attention network (net "attention"), with or without autograd."""
-        temb = self.time_embed(t)
-        temb = temb * torch.sigmoid(temb)  # swish
-        std = self.sde.marginal_std(t)
-        out = self.attention(poses, std, temb, cond.cond_terms[0], cond.valid)
+        """`score` of the part-attention network (net "attention"), with or without autograd.
+
+        Without autograd the time terms (embedding, token, each block's shift, sigma_t) are kept on
+        `cond` for the last t asked, as `time_terms` does for EdgeConv: a sampler asks each t C + 1 times.
+        """
+        cache = None if torch.is_grad_enabled() else cond.cache
+        last = cache.get("t") if cache is not None else None
+        if last is not None and last.shape == t.shape and last.dtype == t.dtype and torch.equal(last, t):
+            time, std = cache["time"], cache["std"]
+        else:
+            temb = self.time_embed(t)
+            temb = temb * torch.sigmoid(temb)  # swish
+            time, std = self.attention.time_terms(temb), self.sde.marginal_std(t)
+            if cache is not None:
+                cache.update(t=t.clone(), time=time, std=std)
+        out = self.attention(poses, std, time, cond.cond_terms[0], cond.valid)
         return out / (std[:, None, None] + 1e-7)
 
     def time_terms(self, t: torch.Tensor, cond: Condition) -> tuple[list[torch.Tensor], torch.Tensor]:

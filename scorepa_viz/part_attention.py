@@ -34,15 +34,18 @@ class AttentionBlock(nn.Module):
         self.qkv = nn.Linear(dim, 3 * dim)
         self.proj = nn.Linear(dim, dim)
         self.norm2 = nn.LayerNorm(dim)
-        self.mlp = nn.Sequential(nn.Linear(dim, 2 * dim), nn.GELU(), nn.Linear(2 * dim, dim))
+        # SiLU, not GELU: the same role, and GELU's erf took a quarter of a sampler update on this CPU.
+        self.mlp = nn.Sequential(nn.Linear(dim, 2 * dim), nn.SiLU(), nn.Linear(2 * dim, dim))
 
-    def forward(self, x: torch.Tensor, temb: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-        """x: (B, P, D); temb: (B, D) the time embedding as a token; bias: (B, heads, P, P) additive logits,
-        -inf on the keys that are padding."""
+    def forward(self, x: torch.Tensor, t_shift: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        """x: (B, P, D); t_shift: (B, 1, D) this block's time shift (`self.time` of the time token);
+        bias: (B, heads, P, P) additive logits, -inf on the keys that are padding."""
         B, P, D = x.shape
-        h = self.norm1(x) + self.time(temb)[:, None, :]
+        h = self.norm1(x) + t_shift
         q, k, v = self.qkv(h).view(B, P, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)  # 3 x (B, H, P, D/H)
-        a = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=bias)  # (B, H, P, D/H)
+        # Attention written out: with a handful of parts, CPU SDPA's kernel set-up cost more than its maths.
+        logits = (q @ k.transpose(-1, -2)) * (D // self.heads) ** -0.5 + bias  # (B, H, P, P)
+        a = logits.softmax(-1) @ v  # (B, H, P, D/H)
         x = x + self.proj(a.transpose(1, 2).reshape(B, P, D))
         return x + self.mlp(self.norm2(x))
 
@@ -82,16 +85,21 @@ class PartAttention(nn.Module):
             bias = self.rel(pair).permute(0, 3, 1, 2)  # (B, heads, P, P)
         return bias.masked_fill(~valid[:, None, None, :], float("-inf"))
 
-    def forward(self, poses: torch.Tensor, std: torch.Tensor, temb: torch.Tensor, static: torch.Tensor,
-                valid: torch.Tensor) -> torch.Tensor:
-        """poses: (B, P, 6); std: (B,) sigma_t; temb: (B, F) swished; static: (B, P, D); valid: (B, P)
+    def time_terms(self, temb: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """temb: (B, F) swished time embedding -> (the time token (B, 1, D), each block's shift (B, 1, D))."""
+        t_tok = self.time_in(temb)[:, None, :]
+        return t_tok, [block.time(t_tok) for block in self.blocks]
+
+    def forward(self, poses: torch.Tensor, std: torch.Tensor, time: tuple[torch.Tensor, list[torch.Tensor]],
+                static: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """poses: (B, P, 6); std: (B,) sigma_t; time: `time_terms`; static: (B, P, D); valid: (B, P)
         bool -> (B, P, 6) unscaled network output, zero on padding (the caller divides by sigma_t)."""
         c_in = torch.rsqrt(1.0 + std**2)[:, None, None]  # (B, 1, 1)
         scaled = poses * c_in
-        t_tok = self.time_in(temb)  # (B, D)
-        x = self.pose_in(scaled) + static + t_tok[:, None, :]  # (B, P, D)
+        t_tok, shifts = time
+        x = self.pose_in(scaled) + static + t_tok  # (B, P, D)
         bias = self.logit_bias(scaled[..., :3], valid)
-        for block in self.blocks:
-            x = block(x, t_tok, bias)
+        for block, shift in zip(self.blocks, shifts):
+            x = block(x, shift, bias)
         out = self.out(self.norm(x))
         return out.masked_fill(~valid[..., None], 0.0)

@@ -356,6 +356,9 @@ def test_exported_replay_plays_in_chromium_without_python_behind_it(recorded, br
         httpd.shutdown()
 
 
+LATE_S = 30.0  # how late a replay's player may start on a loaded machine
+
+
 def _player_position(page) -> tuple[float, float]:
     """(now, end) of viser's playback bar, in seconds of the recording."""
     thumb = page.locator('[role="slider"][aria-valuemax]').first
@@ -363,25 +366,35 @@ def _player_position(page) -> tuple[float, float]:
 
 
 def test_a_replay_plays_once_and_rests_on_the_result_unless_asked_to_loop(recorded, browser):
+    # The player starts once its scene has loaded, which on a busy machine is seconds after its bar
+    # appears: each check waits for the moment it is about (up to LATE_S), not a fixed time after load.
     page = browser.new_page()
     url = (recorded["replay"] / "replay.html").as_uri()
     try:
         page.goto(url)
         page.locator('[role="slider"][aria-valuemax]').first.wait_for(state="attached", timeout=TIMEOUT_MS)
         _, end = _player_position(page)
-        time.sleep(end + 2.0)
+        last = []
+
+        def resting() -> bool:  # into the final hold and no longer moving
+            last.append(_player_position(page)[0])
+            time.sleep(0.5)
+            return len(last) >= 2 and last[-1] == last[-2] >= end - 1.5
+
+        wait_until(resting, timeout=end + LATE_S)
         first, _ = _player_position(page)
         time.sleep(2.0)
         second, _ = _player_position(page)
         assert first == second >= end - 1.5, (first, second, end)  # paused in the final hold, on the result
         page.goto(url + "?loop=1")
         page.locator('[role="slider"][aria-valuemax]').first.wait_for(state="attached", timeout=TIMEOUT_MS)
-        seen, start = [], time.monotonic()
-        # end + 8 s: the player starts once the scene has loaded, seconds after its bar appears on a busy machine
-        while time.monotonic() - start < end + 8.0 and not any(b < a for a, b in zip(seen, seen[1:])):
+        seen = []
+
+        def went_back() -> bool:
             seen.append(_player_position(page)[0])
-            time.sleep(0.1)
-        assert any(b < a for a, b in zip(seen, seen[1:])), ("with ?loop=1 it should start over", end, seen[::5])
+            return any(b < a for a, b in zip(seen, seen[1:]))
+
+        wait_until(went_back, timeout=2 * end + LATE_S)  # with ?loop=1 it starts over
     finally:
         page.close()
 
