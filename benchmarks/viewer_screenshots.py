@@ -28,6 +28,7 @@ presentation mode: lecture_present_*.png), printing the read-out and the caption
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import tempfile
@@ -128,18 +129,10 @@ GALLERY = (  # (file, category, shape, K, compare)
 
 def take_gallery(out: Path, max_fps: float, timeout_s: float, size: tuple[int, int] = (1280, 800)) -> None:
     """The finished runs of GALLERY, one viewer per category; prints each view's worst on-screen overlap."""
-    from playwright.sync_api import sync_playwright
-
     for category, views in itertools.groupby(GALLERY, key=lambda v: v[1]):
         viewer = run_viewer(ViewConfig(Source(category=category), port=0, max_fps=max_fps), block=False)
         try:
-            with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
-                ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
-                                                            args=CHROMIUM_ARGS, viewport={"width": size[0], "height": size[1]})
-                page = ctx.new_page()
-                page.goto(viewer.url)
-                page.get_by_role("button", name="Sample").wait_for(timeout=120_000)
-                session = viewer.wait_for_session()
+            with _tab(viewer, size) as (page, session):
                 p = session.panels
                 p.gui_autoplay.value = False  # stand at the result: metrics on show
                 _close_notifications(page)
@@ -158,7 +151,6 @@ def take_gallery(out: Path, max_fps: float, timeout_s: float, size: tuple[int, i
                     print(f"{name}: {category} shape {shape} ({session.shape.record.shape_id}, "
                           f"{session.shape.num_parts} parts), K {k}{', compare' if compare else ''}; "
                           f"deepest on-screen overlap of two areas: {worst:.3f} (NDC units; 0 = none)")
-                ctx.close()
         finally:
             viewer.stop()
     print(f"saved {', '.join(v[0] for v in GALLERY)} to {out}")
@@ -169,18 +161,10 @@ LECTURE_S = (1, 5, 10, 15, 30, 60)  # seconds after Sample (issue 27's check)
 
 def take_lecture(out: Path, category: str, present: bool, size: tuple[int, int] = (1280, 720)) -> None:
     """Sample with the defaults and screenshot the tab at LECTURE_S seconds after the click."""
-    from playwright.sync_api import sync_playwright
-
     viewer = run_viewer(ViewConfig(Source(category=category), port=0, present=present), block=False)
     stem = "lecture_present" if present else "lecture"
     try:
-        with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
-            ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
-                                                        args=CHROMIUM_ARGS, viewport={"width": size[0], "height": size[1]})
-            page = ctx.new_page()
-            page.goto(viewer.url)
-            page.get_by_role("button", name="Sample").wait_for(timeout=120_000)
-            session = viewer.wait_for_session()
+        with _tab(viewer, size) as (page, session):
             _close_notifications(page)
             start = time.perf_counter()
             page.get_by_role("button", name="Sample").click()
@@ -191,7 +175,6 @@ def take_lecture(out: Path, category: str, present: bool, size: tuple[int, int] 
                 readout = session.panels.gui_readout.content.split("\n")[0]
                 print(f"{at:>2} s: state {session.state}, frame {session.frame} of {session.frames - 1}, "
                       f"metrics {'on' if session.revealed else 'off'} · {readout} · caption: {caption!r}", flush=True)
-            ctx.close()
     finally:
         viewer.stop()
     print(f"saved {', '.join(f'{stem}_{at}s.png' for at in LECTURE_S)} to {out}")
@@ -203,6 +186,23 @@ def screen_overlap(session) -> float:
     pairs = screen_overlaps(session.stage.layout(), np.asarray(cam.position), np.asarray(cam.look_at),
                             cam.aspect, cam.fov)
     return max((share for _, _, share in pairs), default=0.0)
+
+
+@contextlib.contextmanager
+def _tab(viewer, size: tuple[int, int]):
+    """(page, session) of a headless chromium tab of `viewer` at `size`, once its GUI is built."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+        ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
+                                                    args=CHROMIUM_ARGS, viewport={"width": size[0], "height": size[1]})
+        try:
+            page = ctx.new_page()
+            page.goto(viewer.url)
+            page.get_by_role("button", name="Sample").wait_for(timeout=120_000)
+            yield page, viewer.wait_for_session()
+        finally:
+            ctx.close()
 
 
 def _shot(page, session, frame: int, path: Path) -> None:
