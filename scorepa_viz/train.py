@@ -336,6 +336,7 @@ class _Run:
 def _train(cfg: TrainConfig, out: Path, rank: int, world: int, device: torch.device, aside: Path | None) -> Path:
     """Algorithm 1 in named steps: start (or resume), then step, validate and save, and export at the end."""
     records = load_records(cfg.data_path(), cfg.category)
+    weights = draw_weights(records, cfg.part_count_power)
     val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED, generator=cfg.val_generator))
     run = _start(cfg, out, rank, device)
     loss_module = _LossModule(run.net, cfg)
@@ -348,7 +349,7 @@ def _train(cfg: TrainConfig, out: Path, rank: int, world: int, device: torch.dev
     val_metrics: dict = {}
     stop = False
     while run.step < cfg.steps and not stop:
-        batch = _draw_batch(records, cfg, gen, rank, run.step, device)
+        batch = _draw_batch(records, weights, cfg, gen, rank, run.step, device)
         time_frac = (time.time() - t_start) / (60 * cfg.time_budget_min) if cfg.time_budget_min else 0.0
         lr = lr_at(run.step, cfg.optim, cfg.steps, time_frac)
         loss, gnorm = _step(run, loss_module, batch, gen, cfg, lr, device)
@@ -409,12 +410,19 @@ def _resume(run: _Run, cfg: TrainConfig, last: Path, device: torch.device) -> No
         raise ValueError(f"{last}: can't resume from it (corrupt, or a run of another model: {first[:200]})") from None
 
 
-def _draw_batch(records, cfg: TrainConfig, gen: torch.Generator, rank: int, step: int, device: torch.device):
-    """The batch of `step`: shapes drawn with replacement, parts shuffled, `encoder_points` points per part."""
+def draw_weights(records, power: float) -> torch.Tensor | None:
+    """Each shape's draw weight, (part count) ** power (`TrainConfig.part_count_power`), or None for
+    every shape alike; computed once per run, not per step."""
+    return torch.tensor([float(r.num_parts) for r in records]) ** power if power else None
+
+
+def _draw_batch(records, weights: torch.Tensor | None, cfg: TrainConfig, gen: torch.Generator, rank: int,
+                step: int, device: torch.device):
+    """The batch of `step`: shapes drawn with replacement (by `weights`, `draw_weights`), parts
+    shuffled, `encoder_points` points per part."""
     n_points = cfg.score_net.encoder_points if cfg.model == "score" else cfg.bglobal_net.encoder_points
     gen.manual_seed(hash((cfg.seed, rank, step)) % (2**63))
-    if cfg.part_count_power:  # shapes drawn with probability proportional to (part count) ** power
-        weights = torch.tensor([float(r.num_parts) for r in records]) ** cfg.part_count_power
+    if weights is not None:
         idx = torch.multinomial(weights, cfg.optim.batch_size, replacement=True, generator=gen).tolist()
     else:
         idx = torch.randint(len(records), (cfg.optim.batch_size,), generator=gen).tolist()

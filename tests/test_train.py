@@ -262,14 +262,15 @@ def test_init_from_another_categorys_checkpoint_is_refused(train_file, tmp_path)
 
 
 def test_the_part_count_mix_draws_many_part_shapes_more_often_and_bad_mixes_are_refused():
-    from scorepa_viz.train import TrainConfig, _draw_batch
+    from scorepa_viz.train import TrainConfig, _draw_batch, draw_weights
 
     records = list(generate_records("chair", 12, seed=1))
     counts = torch.tensor([r.num_parts for r in records], dtype=torch.float64)
     gen = torch.Generator()
 
     def mean_parts(cfg):
-        drawn = [_draw_batch(records, cfg, gen, 0, step, torch.device("cpu")).valid.sum(1) for step in range(40)]
+        weights = draw_weights(records, cfg.part_count_power)
+        drawn = [_draw_batch(records, weights, cfg, gen, 0, step, torch.device("cpu")).valid.sum(1) for step in range(40)]
         return float(torch.cat(drawn).double().mean())
 
     uniform, weighted = mean_parts(TrainConfig()), mean_parts(TrainConfig(part_count_power=2.0))

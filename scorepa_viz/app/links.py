@@ -184,7 +184,8 @@ class Links:
             self.gui_link = gui.add_html("")
         self.refresh()
         p = session.panels
-        for handle in (p.gui_shape, p.gui_k, p.gui_seed, p.gui_compare, *p.sampler_handles.values()):
+        for handle in (p.gui_shape, p.gui_k, p.gui_seed, p.gui_compare, p.gui_present,
+                       *p.sampler_handles.values()):
             handle.on_update(lambda _: self.refresh())
         if read_url and isinstance(session.target, viser.ClientHandle):
             threading.Thread(target=self._open, args=(url_timeout,), daemon=True,
