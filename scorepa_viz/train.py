@@ -83,7 +83,9 @@ def _at_least(cfg, low, *names) -> None:
 class TrainConfig:
     category: Category = "chair"
     model: Literal["score", "bglobal"] = "score"  # Score-PA, or the B-Global baseline
-    data: str | None = None  # HDF5 training split; default data/generated/<category>_train.h5
+    # HDF5 training split, or several joined by commas (a.h5,b.h5: their shapes pooled); default
+    # data/generated/<category>_train.h5
+    data: str | None = None
     out: str | None = None  # run directory; default runs/<category> (runs/<category>_bglobal)
     steps: int = 4000  # optimiser steps (batches of optim.batch_size shapes)
     time_budget_min: float | None = None  # stop early (and save) after this wall time
@@ -95,15 +97,15 @@ class TrainConfig:
     # Which generator makes the validation shapes: grammar (as data split v4 on) or families (v1-v3,
     # for a run resumed from before the grammar, whose curve must stay comparable).
     val_generator: Literal["grammar", "families"] = "grammar"
-    save_every: int = 250
-    resume: bool = False
+    save_every: int = 250  # steps between saves of the resumable state (last.pt)
+    resume: bool = False  # go on from the run directory's last.pt
     # Start from the weights of a checkpoint (e.g. checkpoints/chair.safetensors) with a fresh optimiser
     # and schedule: how a later session trains a shipped model further once its run directory is gone.
     init: str | None = None
     # Start over in an --out that already holds a run: the earlier run is set aside and deleted once
     # this one has saved its first state (given back if this one fails before that).
     overwrite: bool = False
-    threads: int | None = None
+    threads: int | None = None  # torch's CPU threads; default torch's own (one per core)
     score_net: ModelConfig = CPU_MODEL
     bglobal_net: BGlobalConfig = CPU_BGLOBAL
     sde: VESDE = VESDE()
@@ -159,8 +161,11 @@ class TrainConfig:
             return Path(self.out)
         return Path("runs") / (self.category if self.model == "score" else f"{self.category}_{self.model}")
 
-    def data_path(self) -> Path:
-        return Path(self.data) if self.data else Path("data/generated") / f"{self.category}_train.h5"
+    def data_paths(self) -> list[Path]:
+        """The training files: --data split on commas, or the category's default file."""
+        if not self.data:
+            return [Path("data/generated") / f"{self.category}_train.h5"]
+        return [Path(p.strip()) for p in self.data.split(",") if p.strip()]
 
 
 class _LossModule(nn.Module):
@@ -284,9 +289,10 @@ def run_training(cfg: TrainConfig) -> Path:
     """
     cfg.validate()
     cfg.check_out_dir()
-    if not cfg.data_path().exists():
-        raise FileNotFoundError(f"{cfg.data_path()}: no training data; make it with "
-                                f"`scorepa-viz data generate --category {cfg.category} --out {cfg.data_path()}`")
+    for path in cfg.data_paths():
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no training data; make it with "
+                                    f"`scorepa-viz data generate --category {cfg.category} --out {path}`")
     return train(cfg)
 
 
@@ -335,7 +341,7 @@ class _Run:
 
 def _train(cfg: TrainConfig, out: Path, rank: int, world: int, device: torch.device, aside: Path | None) -> Path:
     """Algorithm 1 in named steps: start (or resume), then step, validate and save, and export at the end."""
-    records = load_records(cfg.data_path(), cfg.category)
+    records = [rec for path in cfg.data_paths() for rec in load_records(path, cfg.category)]
     weights = draw_weights(records, cfg.part_count_power)
     val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED, generator=cfg.val_generator))
     run = _start(cfg, out, rank, device)
@@ -477,14 +483,22 @@ def _export_path(cfg: TrainConfig, out: Path) -> Path:
     return out / f"{cfg.category}{suffix}.safetensors"
 
 
+def _data_card(paths: list[Path], n_shapes: int) -> dict:
+    """The checkpoint JSON's "data": path and provenance of the file, or lists of them for several."""
+    provenance = [_jsonable(ShapeFile(p).attrs) for p in paths]
+    if len(paths) == 1:
+        return {"path": str(paths[0]), "shapes": n_shapes, "provenance": provenance[0]}
+    return {"path": ",".join(map(str, paths)), "shapes": n_shapes, "files": [str(p) for p in paths],
+            "provenance": provenance}
+
+
 def _export(run: _Run, cfg: TrainConfig, out: Path, n_shapes: int, world: int, device: torch.device,
             val_metrics: dict) -> Path:
     """The EMA weights as the run's checkpoint, with its data, training and validation in the JSON."""
     export = _export_path(cfg, out)
     save_checkpoint(export, run.ema.cpu(), {
         "category": cfg.category,
-        "data": {"path": str(cfg.data_path()), "shapes": n_shapes,
-                 "provenance": _jsonable(ShapeFile(cfg.data_path()).attrs)},
+        "data": _data_card(cfg.data_paths(), n_shapes),
         "training": {"steps": run.step, "wall_time_s": round(run.elapsed, 1), "world_size": world,
                      "device": device.type, "config": _jsonable(asdict(cfg))},
         "validation": val_metrics,

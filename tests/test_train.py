@@ -85,9 +85,26 @@ def test_torchrun_data_parallel_with_two_cpu_processes(train_file, tmp_path):
     assert len((out / "log.jsonl").read_text().splitlines()) == 3  # only rank 0 logs
 
 
-def test_missing_training_data_is_a_clear_error(tmp_path):
+def test_missing_training_data_is_a_clear_error(tmp_path, train_file):
     r = cli("train", "--data", tmp_path / "none.h5", "--out", tmp_path / "x")
     assert r.returncode == 2 and "data generate" in r.stderr and "Traceback" not in r.stderr
+    # The second of two files missing is named, before any work (no run directory written).
+    r = cli("train", "--data", f"{train_file},{tmp_path / 'gone.h5'}", "--out", tmp_path / "y")
+    assert r.returncode == 2 and "gone.h5" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "y" / "last.pt").exists()
+
+
+@pytest.mark.slow
+def test_several_training_files_are_pooled(train_file, tmp_path):
+    other = tmp_path / "families.h5"
+    write_shapes(other, generate_records("chair", 5, seed=2, generator="families"), category="chair", split="train",
+                 attrs={"generator": "families"})
+    out = tmp_path / "run"
+    r = cli("train", "--data", f"{train_file},{other}", "--out", out, "--steps", "2", *TINY)
+    assert r.returncode == 0, r.stderr[-2000:]
+    data = load_checkpoint(out / "chair.safetensors", category="chair", kind="score").meta["data"]
+    assert data["shapes"] == 17 and data["files"] == [str(train_file), str(other)]
+    assert [p.get("generator") for p in data["provenance"]] == [None, "families"]
 
 
 # -- checkpoint validation ------------------------------------------------------------------------
