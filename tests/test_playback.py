@@ -364,6 +364,12 @@ def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link
     session.panels.gui_present.value = True
     assert labels() == {LABEL_SCALE[True]} and stage._caption.font_screen_scale == CAPTION_SCALE[True]
     assert "--mantine-font-size-sm" in session.panels.gui_present_style.content
+    # labels of about 24 px on the result, with shorter lines (no SCD; PA and CA each on its own)
+    assert 14 * LABEL_SCALE[True] >= 23.5
+    session.show_frame(session.frames - 1)
+    texts = [n.label.text for n in stage.lanes[0]]
+    assert all("SCD" not in t and t.count("\n") >= 2 for t in texts) and any(t.startswith("★ sample") for t in texts)
+    assert max(len(line) for t in texts for line in t.splitlines()) <= 12, texts
     # the camera frames the noisy start wider, then follows the parts in as they settle
     cam = session.target.initial_camera
     reach = lambda: float(np.linalg.norm(np.asarray(cam.position) - np.asarray(cam.look_at)))  # noqa: E731
@@ -376,6 +382,7 @@ def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link
     assert not problems and state.present is False
     apply_state(session, state)
     assert labels() == {LABEL_SCALE[False]} and session.panels.gui_present_style.content == ""
+    assert all("SCD" in n.label.text for n in stage.lanes[0])  # the full labels are back
 
 
 def test_the_result_draws_each_samples_failed_contacts_in_red_until_unticked(session):

@@ -220,6 +220,21 @@ def test_export_replay_writes_one_self_contained_html_file(run, tmp_path):
     assert REPLAY_HTML in (folder / "README.txt").read_text()
 
 
+def test_the_replay_opens_on_the_whole_layout_not_the_tabs_panel_shifted_view(run):
+    from types import SimpleNamespace
+
+    from scorepa_viz.app.capture.replay import REPLAY_ASPECT, _copy_view
+    from scorepa_viz.app.scene.nodes import project
+
+    server = SimpleNamespace(initial_camera=SimpleNamespace())
+    _copy_view(run, run, server)
+    cam = server.initial_camera
+    ndc = project(run.stage.layout().corners(), np.asarray(cam.position), np.asarray(cam.look_at), REPLAY_ASPECT,
+                  cam.fov)
+    assert (np.abs(ndc) <= 1.0).all(), ndc  # the truth, B-Global and every sample, labels included, in view
+    assert np.abs(ndc[:, 0]).max() > 0.8  # and fitted to it, not from far away
+
+
 # -- the notebook ---------------------------------------------------------------------------------------
 def test_notebook_show_serves_a_live_viewer_and_embeds_it_by_url():
     live = show(shape=1, samples=2, sampler=SMALL, autostart=False, resources=tiny_resources())

@@ -208,6 +208,8 @@ class Session:
         with self.drawing:
             self.panels.show_presentation(on, self.target.gui, self.set_quietly)
             self.stage.apply_presentation()
+            if self.revealed and self.scores:  # the result's labels say less per line in presentation mode
+                self.stage.mark_scores(self.scores)
             self.stage.frame_camera(force=True)
 
     def reveal(self, on: bool) -> None:

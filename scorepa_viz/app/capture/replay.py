@@ -24,7 +24,6 @@ import base64
 import contextlib
 import functools
 import io
-import math
 import os
 import shutil
 import tempfile
@@ -46,8 +45,10 @@ from ..session import Session
 from .captions import caption, run_title
 from .plan import frame_indices
 from .video import video_framing
+from ..scene.stage import FRAME_FOV
 
 REPLAY_FILE = "recording.viser"
+REPLAY_ASPECT = 4 / 3  # the window shape the replay's first view is fitted to (wider ones add room)
 REPLAY_HTML = "replay.html"  # the single-file replay
 PLAY_HTML = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>Score-PA replay</title>
@@ -163,16 +164,25 @@ def export_replay(session: Session, out_dir: str | os.PathLike, every: int = 1, 
 
 
 def _copy_view(session: Session, player: Session, server: viser.ViserServer) -> None:
-    """What `session` shows beyond its run, onto the replay's `player`: forward noising and the camera."""
-    if session.noising.gui_show.value:  # the forward-noising row, with the same noise and σ
+    """What `session` shows beyond its run, onto the replay's `player`: forward noising and the camera.
+
+    The replay opens on the whole layout, fitted to a 4:3 window with no panel beside it (a wider
+    window only adds room at the sides), not on the tab's view: that one leaves the right of the
+    canvas to the GUI panel and, in another window's shape, cut off the ground truth and B-Global.
+    With forward noising on, the tab's view is kept (it is aimed at the noising row).
+    """
+    noising = bool(session.noising.gui_show.value)
+    if noising:  # the forward-noising row, with the same noise and σ
         player.noising.seed = session.noising.seed
         player.noising.gui_log_sigma.value = session.noising.gui_log_sigma.value
         player.noising.gui_show.value = True
-    if isinstance(session.target, viser.ClientHandle):  # the view the user (or the video) has
+    fov = FRAME_FOV
+    if noising and isinstance(session.target, viser.ClientHandle):
         cam = session.target.camera
-        position, look_at = cam.position, cam.look_at
+        position, look_at, fov = cam.position, cam.look_at, cam.fov
     else:
-        position, look_at = video_framing(session, 16 / 9, math.radians(75.0))
+        position, look_at = video_framing(session, REPLAY_ASPECT, fov)
+    server.initial_camera.fov = fov
     server.initial_camera.position = position
     server.initial_camera.look_at = look_at
 

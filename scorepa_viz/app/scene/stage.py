@@ -20,6 +20,7 @@ from ..pacing import FINAL_PHASES
 from ..controls.layout import DRAW_OPTIONS, POSE_OPTIONS, Panels
 from ..trace import RunTrace, RunScores, narrate_rows, wrapped
 from ..resources import PreparedShape
+from .labels import CAPTION_CHARS, CAPTION_SCALE, LABEL_SCALE, score_label
 
 
 PANEL_PX = 330  # width of viser's control panel over the right of the canvas, CSS pixels
@@ -40,12 +41,7 @@ POSES_SHOWN = {False: "*Shown: each update's noise-free mean x̄, the state befo
                True: "*Shown: the SDE's state x itself, noise included.*"}
 
 
-# Label sizes against viser's default (about 14 px), off / on in presentation mode: caption 22 / 31 px
-# (wrapped narrower), the assemblies' labels 11 / 17 px (larger collide in six columns at 1280 x 720).
-CAPTION_SCALE = {False: 1.6, True: 2.2}
-CAPTION_CHARS = {False: 72, True: 44}
-LABEL_SCALE = {False: 0.8, True: 1.2}
-# Presentation mode's camera follows the noise in: at noise level σ it also frames FOLLOW_SIGMA σ
+# The camera follows the noise in: at noise level σ it also frames FOLLOW_SIGMA σ
 # beyond the layout (where most parts of the noise-free mean x̄ are), at most FOLLOW_CAP layouts.
 FOLLOW_SIGMA = 1.0
 FOLLOW_CAP = 1.0
@@ -70,7 +66,7 @@ class Stage:
         self._box: tuple | None = None  # (shape, lo, hi): shape_box of the shape shown
         self._caption: viser.LabelHandle | None = None  # the narration over the samples (`narrate`)
         self._caption_state: tuple | None = None  # (text, position) it was last given
-        self._sigma_shown, self._watching_resize = None, False  # presentation mode's camera: σ(t) on show, resize hook
+        self._sigma_shown, self._watching_resize = None, False  # the camera's σ(t) on show; presentation mode's resize hook
 
     # -- references --------------------------------------------------------------------------------
     def show_shape(self, shape: PreparedShape) -> None:
@@ -175,14 +171,14 @@ class Stage:
     def frame_camera(self, force: bool = False, sigma: float | None = None) -> None:
         """Point the camera at the whole layout when the layout or the canvas changed (or when asked).
 
-        sigma: in presentation mode, widen the view by the noise level shown (`follow_margin`), so
-        the early, noisy frames keep their parts in view and the camera follows them in as they settle.
+        sigma: widen the view by the noise level shown (`follow_margin`), so the early, noisy frames
+        keep their parts in view and the camera follows them in as they settle.
         """
         if self.shape is None:
             return
         aspect, fov, panel = self._viewport()
         corners = self.layout().corners()
-        margin = self.follow_margin(corners, sigma) if sigma is not None and self.presenting() else 0.0
+        margin = self.follow_margin(corners, sigma) if sigma is not None else 0.0
         key = (corners.round(3).tobytes(), aspect, fov, margin)  # a new shape, K, row, reference or σ re-frames
         if key == self._camera_key and not force:
             return
@@ -299,7 +295,7 @@ class Stage:
             lines.append((f"**{rec.name}** " if len(recs) > 1 else "") + rec.readout(j))
         lines.append(POSES_SHOWN[noisy])
         self.narrate(recs, frame)
-        if self.presenting() and recs:
+        if recs:  # the noisy start framed wider, then followed in (both modes: else its parts are out of view)
             self._sigma_shown = float(recs[0].sigma[min(frame, recs[0].n_frames - 1)])
             self.frame_camera(sigma=self._sigma_shown)
         return lines
@@ -373,9 +369,8 @@ class Stage:
                 star = "★ best · " if several and k == s.best else ""
                 failed = s.failed_contacts[k] if k < len(s.failed_contacts) else None
                 shown = failed is not None and len(failed) > 0 and bool(self.panels.gui_failed.value)
-                nodes.label.text = (f"{star}{self.sample_label(l, k)}\n"
-                                    f"SCD {s.scd[k]:.4f}\nPA {100 * s.pa[k]:.0f}% · CA {100 * s.ca[k]:.0f}%"
-                                    + (f"\n{len(failed)} failed contact{'s' * (len(failed) > 1)} (red)" if shown else ""))
+                nodes.label.text = score_label(f"{star}{self.sample_label(l, k)}", s.scd[k], s.pa[k], s.ca[k],
+                                               len(failed) if shown else 0, compact=self.presenting())
                 nodes.set_failed_contacts(self.scene, failed if shown else None)
             self._best[l].points = self._best_points(self.layout(), l, s.best)
             self._best[l].visible = several

@@ -1,0 +1,26 @@
+"""What the scene's labels say on the result, and how large they are drawn, off and on in presentation mode."""
+
+from __future__ import annotations
+
+# Label sizes against viser's default (about 14 px), off / on in presentation mode: caption 22 / 31 px
+# (wrapped narrower), the assemblies' labels 11 / 24 px (with shorter lines: `score_label`).
+CAPTION_SCALE = {False: 1.6, True: 2.2}
+CAPTION_CHARS = {False: 72, True: 44}
+LABEL_SCALE = {False: 0.8, True: 1.7}
+
+
+def score_label(name: str, scd: float, pa: float, ca: float, failed: int, compact: bool) -> str:
+    """A sample's label on the result: its name ("★ best · sample 1"), SCD, PA and CA (shares in
+    [0, 1]) and how many contacts failed (drawn in red), 0 for none or not shown.
+
+    compact (presentation mode): the labels are twice as large, so they say less per line (no SCD,
+    which the metrics table has; PA and CA each on its own line) and six columns of them still fit
+    side by side at 1280 x 720.
+    """
+    pa_text, ca_text = f"PA {100 * pa:.0f}%", f"CA {100 * ca:.0f}%"
+    if compact:
+        lines = [name.replace("★ best · ", "★ "), pa_text, ca_text] + [f"{failed} failed"] * (failed > 0)
+    else:
+        lines = [name, f"SCD {scd:.4f}", f"{pa_text} · {ca_text}"]
+        lines += [f"{failed} failed contact{'s' * (failed > 1)} (red)"] * (failed > 0)
+    return "\n".join(lines)
