@@ -374,9 +374,12 @@ def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link
     cam = session.target.initial_camera
     reach = lambda: float(np.linalg.norm(np.asarray(cam.position) - np.asarray(cam.look_at)))  # noqa: E731
     session.show_frame(1)
-    early = reach()
+    early, early_labels = reach(), labels()
     session.show_frame(session.frames - 1)
     assert early > 1.3 * reach()
+    # the labels shrink with the wider view (at most to half), and are full size on the result
+    assert len(early_labels) == 1 and 0.5 * LABEL_SCALE[True] <= early_labels.pop() < LABEL_SCALE[True]
+    assert labels() == {LABEL_SCALE[True]}
     assert "present=1" in to_query(current_state(session))
     state, problems = from_query("present=0")
     assert not problems and state.present is False

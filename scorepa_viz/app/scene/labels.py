@@ -1,6 +1,10 @@
-"""What the scene's labels say on the result, and how large they are drawn, off and on in presentation mode."""
+"""What the scene's labels and read-out say, and how large the labels are drawn (presentation mode off and on)."""
 
 from __future__ import annotations
+
+# What the parts' poses are, said under the read-out (Teaching aids > Poses shown switches them).
+POSES_SHOWN = {False: "*Shown: each update's noise-free mean x̄, the state before the update adds its noise.*",
+               True: "*Shown: the SDE's state x itself, noise included.*"}
 
 # Label sizes against viser's default (about 14 px), off / on in presentation mode: caption 22 / 31 px
 # (wrapped narrower), the assemblies' labels 11 / 24 px (with shorter lines: `score_label`).

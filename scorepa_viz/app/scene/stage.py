@@ -20,7 +20,7 @@ from ..pacing import FINAL_PHASES
 from ..controls.layout import DRAW_OPTIONS, POSE_OPTIONS, Panels
 from ..trace import RunTrace, RunScores, narrate_rows, wrapped
 from ..resources import PreparedShape
-from .labels import CAPTION_CHARS, CAPTION_SCALE, LABEL_SCALE, score_label
+from .labels import CAPTION_CHARS, CAPTION_SCALE, LABEL_SCALE, POSES_SHOWN, score_label
 
 
 PANEL_PX = 330  # width of viser's control panel over the right of the canvas, CSS pixels
@@ -34,11 +34,6 @@ def shape_box(shape: PreparedShape) -> tuple[np.ndarray, np.ndarray]:
     pts = apply_pose7(torch.as_tensor(shape.gt_pose7, dtype=torch.float32), shape.part_pcs[0].float())  # (P, N, 3)
     pts = pts[shape.valid[0]].reshape(-1, 3).numpy()
     return pts.min(0).astype(np.float64), pts.max(0).astype(np.float64)
-
-
-# What the parts' poses are, said under the read-out (Teaching aids > Poses shown switches them).
-POSES_SHOWN = {False: "*Shown: each update's noise-free mean x̄, the state before the update adds its noise.*",
-               True: "*Shown: the SDE's state x itself, noise included.*"}
 
 
 # The camera follows the noise in: at noise level σ it also frames FOLLOW_SIGMA σ
@@ -66,6 +61,7 @@ class Stage:
         self._box: tuple | None = None  # (shape, lo, hi): shape_box of the shape shown
         self._caption: viser.LabelHandle | None = None  # the narration over the samples (`narrate`)
         self._caption_state: tuple | None = None  # (text, position) it was last given
+        self._label_zoom = 1.0  # how much smaller the follow-in view draws the layout (labels shrink with it)
         self._sigma_shown, self._watching_resize = None, False  # the camera's σ(t) on show; presentation mode's resize hook
 
     # -- references --------------------------------------------------------------------------------
@@ -183,6 +179,11 @@ class Stage:
         if key == self._camera_key and not force:
             return
         self._camera_key = key
+        size = float((corners.max(0) - corners.min(0)).max())
+        # The wider view draws each assembly smaller; its screen-sized labels shrink along (to half
+        # at most), else in the noisy start they cover each other.
+        self._label_zoom = max(0.5, size / (size + 2 * margin)) if size > 0 else 1.0
+        self.apply_presentation()
         position, look_at = self.fit_camera(aspect, fov, panel, margin)
         camera = self.target.camera if isinstance(self.target, viser.ClientHandle) else self.target.initial_camera
         camera.fov = fov
@@ -304,11 +305,13 @@ class Stage:
         return bool(self.panels.gui_present.value)
 
     def apply_presentation(self) -> None:
-        """Label sizes for presentation mode on or off (`CAPTION_SCALE`, `LABEL_SCALE`)."""
+        """Label sizes for presentation mode on or off (`CAPTION_SCALE`, `LABEL_SCALE`, the labels
+        times the follow-in view's zoom)."""
         on = self.presenting()
+        scale = LABEL_SCALE[on] * self._label_zoom
         for nodes in [*self.refs.values(), *(n for lane in self.lanes for n in lane)]:
-            if nodes.label.font_screen_scale != LABEL_SCALE[on]:
-                nodes.label.font_screen_scale = LABEL_SCALE[on]
+            if nodes.label.font_screen_scale != scale:
+                nodes.label.font_screen_scale = scale
         if self._caption is not None and self._caption.font_screen_scale != CAPTION_SCALE[on]:
             self._caption.font_screen_scale = CAPTION_SCALE[on]
         if on and not self._watching_resize and isinstance(self.target, viser.ClientHandle):
