@@ -13,17 +13,17 @@ from .model import Condition, ScoreNet
 from .samplers import SamplerConfig, Step, initial_state, sample_final, sample_steps
 
 
-_POOL: ThreadPoolExecutor | None = None  # the helper threads of `BlockScore`, shared by every run
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (size, pool): `BlockScore`'s helper threads, shared
 _POOL_LOCK = threading.Lock()
 
 
 def _helpers(n: int) -> ThreadPoolExecutor:
-    """The process's pool of helper threads for row blocks, grown to at least n threads."""
+    """The process's pool of helper threads for row blocks, with at least n threads."""
     global _POOL
     with _POOL_LOCK:
-        if _POOL is None or _POOL._max_workers < n:
-            _POOL = ThreadPoolExecutor(max_workers=n, thread_name_prefix="scorepa-score")
-        return _POOL
+        if _POOL is None or _POOL[0] < n:
+            _POOL = (n, ThreadPoolExecutor(max_workers=n, thread_name_prefix="scorepa-score"))
+        return _POOL[1]
 
 
 class BlockScore:
