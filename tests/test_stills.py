@@ -39,6 +39,15 @@ def test_the_still_camera_looks_at_its_target_with_y_up():
     assert R[1, 1] < 0  # +y down in the image is world -y: the world's up is up
 
 
+def test_a_noisier_panel_is_seen_from_farther_away():
+    from scorepa_viz.app.capture.stills import assembly_camera
+
+    origin = np.array([1.0, 0.0, -2.0])
+    reach = [np.linalg.norm(assembly_camera(origin, spread=s)[1] - origin) for s in (0.0, 1.0, 3.0)]
+    assert reach[0] < reach[1] < reach[2] and reach[2] > 2.5 * reach[0]
+    np.testing.assert_allclose(assembly_camera(origin, spread=-1.0)[1], assembly_camera(origin)[1])
+
+
 def panels_of(img: np.ndarray, n: int, width: int) -> list[np.ndarray]:
     return [img[:-LABEL_H, i * width:(i + 1) * width].astype(np.float32) for i in range(n)]
 

@@ -3,7 +3,8 @@
 The filmstrip shows one sample (row 0, sample 0 unless asked) at the recorded updates whose σ(t) is
 nearest each requested level (nearest on a log scale: σ spans four decades), rendered by the browser
 tab exactly as the viewer draws it (`capture.video.render_frame`, the same path as a video frame), from a
-camera framed on that sample, one panel per level, each labelled with σ under it.
+camera framed on that sample (reaching σ(t) farther in the noisy panels, so their parts stay in view),
+one panel per level, each labelled with σ under it.
 
 From the viewer: the Stills folder (`Stills`, attached by the viewer to each tab). Headless:
 `headless.write_filmstrip(StillConfig(...))`, the CLI's `scorepa-viz still --sigmas 5,1,0.3 --out strip.png`.
@@ -31,6 +32,7 @@ from .video import render_frame
 DEFAULT_SIGMAS = (5.0, 1.0, 0.3, 0.1, 0.03)
 PANEL = (360, 360)  # one filmstrip panel, width x height, pixels
 LABEL_H = 44  # the strip under each panel that carries its σ
+SPREAD_CAP = 3.0  # the farthest a panel's view reaches beyond its assembly for the noise (shape units)
 
 
 def parse_sigmas(text: str | Sequence[float]) -> tuple[float, ...]:
@@ -71,14 +73,14 @@ def look_at_wxyz(position, look_at, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     return vtf.SO3.from_matrix(np.stack([right, down, forward], axis=1)).wxyz
 
 
-def assembly_camera(origin, centre_y: float = 0.0, aspect: float = 1.0,
-                    fov_deg: float = 40.0) -> tuple[np.ndarray, np.ndarray, float]:
+def assembly_camera(origin, centre_y: float = 0.0, aspect: float = 1.0, fov_deg: float = 40.0,
+                    spread: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
     """(wxyz, position, fov radians) of a 3/4 view of the assembly at `origin` (3,), close enough that
-    its neighbours stay out."""
+    its neighbours stay out; `spread` (shape units) widens the view by that much on every side."""
     target = np.asarray(origin, np.float64) + np.array([0.0, centre_y, 0.0])
     fov = math.radians(fov_deg)
     # A unit-box shape (diagonal ~1.7) fills ~60% of the narrower side: room for parts still settling.
-    half = 0.5 * 1.7 / 0.6
+    half = 0.5 * 1.7 / 0.6 + max(0.0, spread)
     dist = half / math.tan(fov / 2) / min(aspect, 1.0)
     direction = np.array([0.45, 0.4, 1.0])
     position = target + dist * direction / np.linalg.norm(direction)
@@ -142,7 +144,7 @@ def filmstrip(session: Session, levels: Sequence[float], panel: tuple[int, int] 
         raise ValueError(f"no sample {k} in row {lane}")
     rec = recs[lane]
     W, H = panel
-    camera = assembly_camera(session.stage.sample_origin(lane, k), centre_y=0.0, aspect=W / H)
+    origin = session.stage.sample_origin(lane, k)
     frames = nearest_frames(rec.sigma, levels, rec.n_frames)
     panels = []
     shown = session.frame
@@ -150,6 +152,9 @@ def filmstrip(session: Session, levels: Sequence[float], panel: tuple[int, int] 
         for n, (level, f) in enumerate(zip(levels, frames)):
             if cancel():
                 raise Cancelled
+            # Each panel reaches σ(t) farther (at most SPREAD_CAP): the noisy panels keep their parts in
+            # view (only this sample is drawn), as the viewer's camera follows the noise in.
+            camera = assembly_camera(origin, centre_y=0.0, aspect=W / H, spread=min(float(rec.sigma[f]), SPREAD_CAP))
             pixels = render_frame(session, f, H, W, camera=camera)
             step = "initial noise" if f == 0 else f"update {f} of {rec.x.shape[0] - 1}"
             panels.append(label_panel(pixels, f"σ = {level:g}", f"σ(t) = {rec.sigma[f]:.3g} · {step}"))
