@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Iterator
 
 import torch
@@ -11,51 +9,6 @@ import torch
 from .data.dataset import Batch
 from .model import Condition, ScoreNet
 from .samplers import SamplerConfig, Step, initial_state, sample_final, sample_steps
-
-
-_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (size, pool): `BlockScore`'s helper threads, shared
-_POOL_LOCK = threading.Lock()
-
-
-def _helpers(n: int) -> ThreadPoolExecutor:
-    """The process's pool of helper threads for row blocks, with at least n threads."""
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is None or _POOL[0] < n:
-            _POOL = (n, ThreadPoolExecutor(max_workers=n, thread_name_prefix="scorepa-score"))
-        return _POOL[1]
-
-
-class BlockScore:
-    """score(x, t | cond) of a (B, P, 6) batch computed as `blocks` row blocks side by side.
-
-    One shape's K samples make a score evaluation a chain of small matmuls that one core runs about
-    as fast as two: intra-op threads barely help (benchmarks/nets.py, 1 and 2 threads). Splitting
-    the rows into blocks, one per core (the first in the calling thread, the others in helper
-    threads), runs them at once. Each block has its own Condition (`Condition.subset`), so the
-    no-grad caches stay per block; the result is the whole batch's to float rounding. Use it under
-    no_grad or inference mode (each helper thread enters inference mode itself).
-    """
-
-    def __init__(self, model: ScoreNet, cond: Condition, blocks: int):
-        B, P = cond.valid.shape
-        bounds = torch.arange(B).tensor_split(max(1, min(blocks, B)))
-        self.model = model
-        self.slices = [slice(int(r[0]), int(r[-1]) + 1) for r in bounds]
-        self.conds = [cond.subset(r, P) for r in bounds] if len(bounds) > 1 else [cond]
-
-    def _block(self, i: int, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        with torch.inference_mode():
-            rows = self.slices[i]
-            return self.model.score(x[rows], t[rows], self.conds[i])
-
-    def __call__(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        if len(self.slices) == 1:
-            return self.model.score(x, t, self.conds[0])
-        pool = _helpers(len(self.slices) - 1)
-        others = [pool.submit(self._block, i, x, t) for i in range(1, len(self.slices))]
-        first = self._block(0, x, t)
-        return torch.cat([first] + [f.result() for f in others])
 
 
 def encode(model: ScoreNet, batch: Batch, samples: int) -> tuple[Condition, torch.Tensor]:

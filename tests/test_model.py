@@ -244,22 +244,3 @@ def test_an_unknown_net_is_a_one_line_error():
     with pytest.raises(ValueError, match="unknown net 'mlp'"):
         ModelConfig(net="mlp")
 
-
-@pytest.mark.parametrize("net", NETS)
-def test_block_score_equals_the_whole_batchs_score(net):
-    from scorepa_viz.assemble import BlockScore
-
-    model = small_model(net=net)
-    pcs, inst, poses, _ = make_inputs(B=2, P=5)
-    valid = torch.tensor([[1, 1, 1, 1, 1], [1, 1, 1, 0, 0]], dtype=torch.bool)  # one shape padded
-    with torch.inference_mode():
-        cond = model.condition(pcs, inst, valid).repeat(3)
-        x = poses.repeat_interleave(3, 0) + torch.randn(6, 5, 6, generator=torch.Generator().manual_seed(3))
-        whole = ScoreNet.score  # the batch in one piece, on a fresh condition each time (no shared cache)
-        for blocks in (2, 4, 9):
-            split = BlockScore(model, cond, blocks)
-            assert len(split.slices) == min(blocks, 6)
-            for t in (0.7, 0.7, 0.05):  # a repeated t reuses each block's cached time terms
-                tt = torch.full((6,), t)
-                ref = whole(model, x, tt, model.condition(pcs, inst, valid).repeat(3))
-                torch.testing.assert_close(split(x, tt), ref, atol=1e-5, rtol=1e-5)
