@@ -354,7 +354,7 @@ def test_the_video_and_the_replay_caption_carry_the_viewers_narration(session):
 
 def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link_carries_it(session):
     from scorepa_viz.app.links import apply_state, current_state, from_query, to_query
-    from scorepa_viz.app.scene.stage import CAPTION_SCALE, LABEL_SCALE
+    from scorepa_viz.app.scene.stage import CAPTION_SCALE, LABEL_SCALE, LABEL_ZOOM_MIN
 
     session.panels.gui_autoplay.value = False
     run_to_end(session)
@@ -370,6 +370,7 @@ def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link
     texts = [n.label.text for n in stage.lanes[0]]
     assert all("SCD" not in t and t.count("\n") >= 2 for t in texts) and any(t.startswith("★ sample") for t in texts)
     assert max(len(line) for t in texts for line in t.splitlines()) <= 12, texts
+    assert stage.refs["input"].label.text == "input parts"  # the references' labels shorter too
     # the camera frames the noisy start wider, then follows the parts in as they settle
     cam = session.target.initial_camera
     reach = lambda: float(np.linalg.norm(np.asarray(cam.position) - np.asarray(cam.look_at)))  # noqa: E731
@@ -377,8 +378,8 @@ def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link
     early, early_labels = reach(), labels()
     session.show_frame(session.frames - 1)
     assert early > 1.3 * reach()
-    # the labels shrink with the wider view (at most to half), and are full size on the result
-    assert len(early_labels) == 1 and 0.5 * LABEL_SCALE[True] <= early_labels.pop() < LABEL_SCALE[True]
+    # the labels shrink with the wider view (to LABEL_ZOOM_MIN at most), and are full size on the result
+    assert len(early_labels) == 1 and LABEL_ZOOM_MIN * LABEL_SCALE[True] <= early_labels.pop() < LABEL_SCALE[True]
     assert labels() == {LABEL_SCALE[True]}
     assert "present=1" in to_query(current_state(session))
     state, problems = from_query("present=0")
@@ -386,6 +387,7 @@ def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link
     apply_state(session, state)
     assert labels() == {LABEL_SCALE[False]} and session.panels.gui_present_style.content == ""
     assert all("SCD" in n.label.text for n in stage.lanes[0])  # the full labels are back
+    assert stage.refs["input"].label.text == "input parts (canonical frames)"
 
 
 def test_the_result_draws_each_samples_failed_contacts_in_red_until_unticked(session):

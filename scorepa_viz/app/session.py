@@ -204,13 +204,12 @@ class Session:
                 self.charts.follow(recs, self.scores, frame)
             self.frame = frame
 
-    def present(self, on: bool) -> None:  # presentation mode: large caption, labels, panel font; re-framed
+    def present(self, on: bool) -> None:  # presentation mode: large caption, shorter labels, panel font; re-framed
         with self.drawing:
             self.panels.show_presentation(on, self.target.gui, self.set_quietly)
-            self.stage.apply_presentation()
-            if self.revealed and self.scores:  # the result's labels say less per line in presentation mode
+            if self.revealed and self.scores:
                 self.stage.mark_scores(self.scores)
-            self.stage.frame_camera(force=True)
+            self.stage.frame_camera(force=True)  # which sizes the labels and caption (Stage.apply_presentation)
 
     def reveal(self, on: bool) -> None:
         """Show the final metrics (labels, best marker, table, charts) or hide them until the end is reached."""
@@ -280,11 +279,10 @@ class Session:
 
     # -- tasks over a finished run (capture/record_panel.py) ---------------------------------------------------
     def run_task(self, fn, name: str = "record") -> bool:
-        """Run `fn(cancel: threading.Event)` in a background thread over the recorded run.
+        """Run `fn(cancel: threading.Event)` in a background thread over the recorded run; stops replay first.
 
-        Stops replay first. Refused (False) without a recorded run, while sampling, or while another
-        task runs. Sampling, loading a shape or closing the session sets `cancel` and joins the thread.
-        """
+        Refused (False) without a recorded run, while sampling, or while another task runs. Sampling,
+        loading a shape or closing the session sets `cancel` and joins the thread."""
         with self._control, self._starting:
             if self.closed or not self.recordings or self.sampling or self.busy:
                 return False

@@ -11,6 +11,22 @@ POSES_SHOWN = {False: "*Shown: each update's noise-free mean x̄, the state befo
 CAPTION_SCALE = {False: 1.6, True: 2.2}
 CAPTION_CHARS = {False: 72, True: 44}
 LABEL_SCALE = {False: 0.8, True: 1.7}
+# The follow-in view's labels shrink with the assemblies, down to this share of their size (the
+# noisy start, drawn at a third of the layout's size, has nothing to label yet).
+LABEL_ZOOM_MIN = 0.3
+
+
+REF_LABELS = {"gt": "ground truth", "input": "input parts (canonical frames)"}  # B-Global's says its metrics
+
+
+def ref_label(text: str, compact: bool) -> str:
+    """A reference's label (ground truth, input parts, B-Global with its metrics); compact
+    (presentation mode): no parenthesis, no SCD, PA and CA each on its own line, as `score_label`."""
+    if not compact:
+        return text
+    first, *rest = text.split("\n")
+    lines = [first.split(" (")[0]] + [part for line in rest if not line.startswith("SCD") for part in line.split(" · ")]
+    return "\n".join(lines)
 
 
 def score_label(name: str, scd: float, pa: float, ca: float, failed: int, compact: bool) -> str:

@@ -20,7 +20,7 @@ from ..pacing import FINAL_PHASES
 from ..controls.layout import DRAW_OPTIONS, POSE_OPTIONS, Panels
 from ..trace import RunTrace, RunScores, narrate_rows, wrapped
 from ..resources import PreparedShape
-from .labels import CAPTION_CHARS, CAPTION_SCALE, LABEL_SCALE, POSES_SHOWN, score_label
+from .labels import CAPTION_CHARS, CAPTION_SCALE, LABEL_SCALE, LABEL_ZOOM_MIN, POSES_SHOWN, REF_LABELS, ref_label, score_label
 
 
 PANEL_PX = 330  # width of viser's control panel over the right of the canvas, CSS pixels
@@ -81,11 +81,11 @@ class Stage:
         s, scene = self.shape, self.scene
         as_mesh = self.as_mesh()
         layout = self.layout()
-        gt = sc.AssemblyNodes(scene, "/gt", tuple(layout.gt), s.geoms, s.colors, as_mesh, "ground truth",
+        gt = sc.AssemblyNodes(scene, "/gt", tuple(layout.gt), s.geoms, s.colors, as_mesh, REF_LABELS["gt"],
                               label_y=s.label_y)
         gt.set_poses(s.gt_pose7)
         inputs = sc.AssemblyNodes(scene, "/input", tuple(layout.inputs), s.geoms, s.colors,
-                                  as_mesh, "input parts (canonical frames)", label_y=0.6)
+                                  as_mesh, REF_LABELS["input"], label_y=0.6)
         grid = sc.canonical_grid_positions(s.num_parts)
         inputs.set_poses(np.concatenate([grid, np.tile([1.0, 0, 0, 0], (s.num_parts, 1))], -1))
         self.refs = {"gt": gt, "input": inputs}
@@ -180,9 +180,9 @@ class Stage:
             return
         self._camera_key = key
         size = float((corners.max(0) - corners.min(0)).max())
-        # The wider view draws each assembly smaller; its screen-sized labels shrink along (to half
-        # at most), else in the noisy start they cover each other.
-        self._label_zoom = max(0.5, size / (size + 2 * margin)) if size > 0 else 1.0
+        # The wider view draws each assembly smaller; its screen-sized labels shrink along (to
+        # LABEL_ZOOM_MIN), else in the noisy start they cover each other.
+        self._label_zoom = max(LABEL_ZOOM_MIN, size / (size + 2 * margin)) if size > 0 else 1.0
         self.apply_presentation()
         position, look_at = self.fit_camera(aspect, fov, panel, margin)
         camera = self.target.camera if isinstance(self.target, viser.ClientHandle) else self.target.initial_camera
@@ -312,6 +312,8 @@ class Stage:
         for nodes in [*self.refs.values(), *(n for lane in self.lanes for n in lane)]:
             if nodes.label.font_screen_scale != scale:
                 nodes.label.font_screen_scale = scale
+        for key, nodes in self.refs.items():  # the references' labels, shorter in presentation mode
+            nodes.label.text = ref_label(REF_LABELS.get(key) or self.shape.bglobal_text, on)
         if self._caption is not None and self._caption.font_screen_scale != CAPTION_SCALE[on]:
             self._caption.font_screen_scale = CAPTION_SCALE[on]
         if on and not self._watching_resize and isinstance(self.target, viser.ClientHandle):
