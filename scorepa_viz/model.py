@@ -265,6 +265,12 @@ class EdgeConv(nn.Module):
         return msg.amax(dim=2).masked_fill(~valid.bool()[..., None], 0.0)
 
 
+def _cached_for(cache: dict, t: torch.Tensor) -> bool:
+    """Whether the time terms kept in a Condition's `cache` were computed for exactly these times t (B,)."""
+    last = cache.get("t")
+    return last is not None and last.shape == t.shape and last.dtype == t.dtype and torch.equal(last, t)
+
+
 @dataclass
 class Condition:
     """What the network needs from the parts, computed once per shape and reused at every step.
@@ -411,8 +417,7 @@ class ScoreNet(nn.Module):
         `cond` for the last t asked, as `time_terms` does for EdgeConv: a sampler asks each t C + 1 times.
         """
         cache = None if torch.is_grad_enabled() else cond.cache
-        last = cache.get("t") if cache is not None else None
-        if last is not None and last.shape == t.shape and last.dtype == t.dtype and torch.equal(last, t):
+        if cache is not None and _cached_for(cache, t):
             time, std = cache["time"], cache["std"]
         else:
             temb = self.time_embed(t)
@@ -430,10 +435,8 @@ class ScoreNet(nn.Module):
         each time of its grid and C_F + 1 times at the last, so most updates reuse them.
         """
         cache = None if torch.is_grad_enabled() else cond.cache
-        if cache is not None and "t" in cache:
-            last = cache["t"]
-            if last.shape == t.shape and last.dtype == t.dtype and torch.equal(last, t):
-                return cache["t_terms"], cache["t_scale"]
+        if cache is not None and _cached_for(cache, t):
+            return cache["t_terms"], cache["t_scale"]
         temb = self.time_embed(t)
         temb = temb * torch.sigmoid(temb)  # swish
         # The time embedding is shared by a shape's parts: its terms for every layer in one matmul.
