@@ -31,6 +31,7 @@ class Knob:
     choices: tuple[str, ...] = ()
     hint: str | None = None  # the widget's tooltip
     marks: tuple | None = None  # a slider with these marks (a number box beside it); None: a number box
+    log: bool = False  # the slider even in log (a knob spanning decades), its value in its label, no box
 
     def check(self, name: str, value) -> None:
         """Raise ValueError (one line) unless `value` is valid."""
@@ -58,11 +59,10 @@ SAMPLER_KNOBS: dict[str, Knob] = {
         "pc: predictor-corrector (Song et al.). fpc: PC, then C_F final Langevin corrections with decaying "
         "noise (Score-PA, the paper's choice). fpc-nodecay: FPC without the decay. ode: the deterministic "
         "probability-flow ODE.")),
-    # One slider showing N itself. viser's sliders are linear, so 2..250 gets an eighth of the track;
-    # the box beside it takes any N typed in.
-    "steps": Knob("N: time steps", 2, 2000, True, marks=(2, 250, 1000, 2000), hint=(
+    # One slider, even in log N (2..250 gets two thirds of the track), showing N itself in its label.
+    "steps": Knob("N: time steps", 2, 2000, True, marks=(2, 10, 50, 250, 2000), log=True, hint=(
         "Time steps of the reverse SDE from t0 down to eps, each a predictor step after its correctors. "
-        "Paper: 250. Type any N into the box.")),
+        "Paper: 250. The track is even in log N; the arrow keys step it finely.")),
     "corrector_steps": Knob("C: correctors per step", 0, 10, True, marks=(0, 1, 5, 10), hint=(
         "Langevin corrector updates at each time step, before its predictor step. Paper: 1.")),
     "final_corrector_steps": Knob("C_F: final correctors", 0, 500, True, marks=(0, 50, 250, 500), hint=(

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import pytest
 import io
+import re
 import time
 from pathlib import Path
 
@@ -28,6 +29,23 @@ def type_number(page, label: str, value: str) -> None:
     field = number_box(page, label)
     field.fill(value)
     field.press("Enter")
+
+
+def slider_row(page, label_start: str):
+    """The row of a slider whose label starts with `label_start` (N's label carries its value)."""
+    return page.locator(".mantine-Flex-root", has=page.get_by_text(re.compile("^" + re.escape(label_start)))).last
+
+
+def click_track(page, label_start: str, fraction: float) -> None:
+    """Click a slider's track at `fraction` of its width, as a hand does."""
+    box = slider_row(page, label_start).locator(".mantine-Slider-root").bounding_box()
+    page.mouse.click(box["x"] + fraction * box["width"], box["y"] + box["height"] / 2)
+
+
+def shown_n(page) -> int:
+    """N as the browser shows it, in the slider's label ("N: time steps = 250")."""
+    text = page.get_by_text(re.compile(r"^N: time steps = \d+$")).first.inner_text()
+    return int(text.rsplit("=", 1)[1])
 
 
 def screenshot_at(page, session, frame: int, path: Path) -> np.ndarray:
@@ -53,13 +71,15 @@ def test_sample_in_the_browser_animates_and_typed_knobs_reach_the_server(browser
     try:
         session = viewer.wait_for_session()
         session.panels.gui_autoplay.value = False  # this test scrubs the timeline itself
-        type_number(page, "N: time steps", "12")
+        click_track(page, "N: time steps", 0.25)  # about 2 x 1000^0.25 = 11 on the log track
         type_number(page, "C_F: final correctors", "4")
-        wait_until(lambda: session.panels.gui_steps.value == 12 and session.panels.gui_final_corrector_steps.value == 4)
+        wait_until(lambda: session.panels.gui_final_corrector_steps.value == 4 and 5 <= shown_n(page) <= 25)
+        n = shown_n(page)
+        wait_until(lambda: session.panels.gui_steps.value == n)
 
         page.get_by_role("button", name="Sample").click()
         page.get_by_text("done —", exact=False).wait_for(timeout=TIMEOUT_MS)
-        assert session.recordings[0].n_updates == SamplerConfig(steps=12, final_corrector_steps=4).num_updates()
+        assert session.recordings[0].n_updates == SamplerConfig(steps=n, final_corrector_steps=4).num_updates()
 
         early = screenshot_at(page, session, 1, tmp_path / "early.png")
         final = screenshot_at(page, session, session.frames - 1, tmp_path / "final.png")
@@ -74,9 +94,11 @@ def test_each_tab_gets_its_own_session(browser, viewer):
     pages = [open_viewer(browser, viewer), open_viewer(browser, viewer)]
     try:
         wait_until(lambda: len(viewer.sessions) == 2)
-        type_number(pages[1], "N: time steps", "9")
+        click_track(pages[1], "N: time steps", 0.2)
+        wait_until(lambda: shown_n(pages[1]) != 250)
         steps = lambda: sorted(s.panels.gui_steps.value for s in viewer.sessions.values())  # noqa: E731
-        wait_until(lambda: steps() == [9, 250])  # one tab changed, the other kept its own value
+        wait_until(lambda: steps() == sorted([shown_n(pages[1]), 250]))  # one tab changed, the other kept its own
+        assert shown_n(pages[0]) == 250
     finally:
         for page in pages:
             page.close()
@@ -95,8 +117,7 @@ def test_wait_for_session_returns_once_the_link_is_applied_so_knobs_set_then_sta
         p.gui_k.value, p.gui_steps.value = 3, 9
         time.sleep(1.0)
         assert (p.gui_k.value, p.gui_steps.value) == (3, 9)
-        box = number_box(page, "N: time steps")
-        wait_until(lambda: box.input_value() == "9")
+        wait_until(lambda: shown_n(page) == 9)
     finally:
         page.close()
 

@@ -18,7 +18,7 @@ from PIL import Image
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app.scene import nodes as sc
 from scorepa_viz.app.scene.stage import FRAME_FOV
-from test_app_browser import number_box, open_viewer
+from test_app_browser import number_box, open_viewer, shown_n, slider_row
 
 WIDE_TABLE = (np.array([-1.1, -0.35, -0.5]), np.array([1.1, 0.35, 0.5]))  # wider than the old 1.5 spacing
 TALL_CHAIR = (np.array([-0.48, -0.91, -0.53]), np.array([0.48, 0.91, 0.53]))
@@ -103,18 +103,31 @@ def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(br
 
 
 @pytest.mark.slow
-def test_the_n_slider_and_its_box_show_n_itself(browser, viewer):
+def test_the_n_slider_is_even_in_log_n_shows_n_and_its_ticks_do_not_overlap(browser, viewer):
     page = open_viewer(browser, viewer)
     try:
         session = viewer.wait_for_session()
         p = session.panels
-        box = number_box(page, "N: time steps")
-        wait_until(lambda: box.input_value() == "250")
-        box.fill("741")
-        box.press("Enter")
-        wait_until(lambda: p.gui_steps.value == 741)
-        p.gui_steps.value = 100  # as a slide does (server-side assignment runs the same callbacks)
-        wait_until(lambda: box.input_value() == "100")
+        wait_until(lambda: shown_n(page) == 250)
+        row = slider_row(page, "N: time steps")
+        assert not row.locator(".mantine-NumberInput-root").is_visible()  # its box would show the track position
+        track, thumb = row.locator(".mantine-Slider-root").bounding_box(), row.locator(".mantine-Slider-thumb")
+        at = thumb.bounding_box()
+        fraction = (at["x"] + at["width"] / 2 - track["x"]) / track["width"]
+        assert fraction == pytest.approx(np.log10(125) / 3, abs=0.05)  # 250 of 2..2000, in log: 0.70 (linear: 0.12)
+        labels = [row.locator(".mantine-Slider-markLabel").nth(i) for i in range(5)]
+        assert [m.inner_text() for m in labels] == ["2", "10", "50", "250", "2000"]
+        boxes = [m.bounding_box() for m in labels]
+        assert all(a["x"] + a["width"] <= b["x"] for a, b in zip(boxes, boxes[1:])), boxes
+        thumb.focus()
+        for _ in range(30):  # the keys step the track finely: N goes up one at a time, skipping none
+            page.keyboard.press("ArrowRight")
+            if shown_n(page) != 250:
+                break
+        wait_until(lambda: p.gui_steps.value == 251 and shown_n(page) == 251)
+        p.gui_steps.value = 741  # as a link does: any N, shown as itself
+        wait_until(lambda: shown_n(page) == 741)
+        assert p.gui_steps.value == 741
     finally:
         page.close()
 

@@ -260,12 +260,24 @@ def test_labels_name_the_paper_symbols_in_plain_words_and_carry_hints(session):
               p.gui_sampler):
         assert h.hint, h.label
     assert "PA**: share of parts whose chamfer to the truth is below 0.01" in p.gui_metrics_help.content
-    for h in (p.gui_steps, p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr):
+    for h in (p.gui_corrector_steps, p.gui_final_corrector_steps, p.gui_decay, p.gui_snr):
         assert isinstance(h, viser.GuiSliderHandle), h.label
         marks = h._marks  # viser keeps a slider's ticks here; a tick without a label draws bare
         assert marks and all(m.label == f"{m.value:g}" for m in marks), h.label
-    assert p.gui_steps.value == 250 and p.gui_steps.max == 2000  # one control for N, showing N itself
+    # N: one slider, even in log N, its ticks labelled with N at their log positions, its label showing N
+    n = p.gui_steps
+    assert [(m.label, n.n_at(m.value)) for m in n._slider._marks] == [(f"{v}", v) for v in (2, 10, 50, 250, 2000)]
+    assert n.value == 250 and n.max == 2000 and n._slider.label == "N: time steps = 250"
+    assert n.position(250) / n.position(2000) == pytest.approx(np.log10(125) / 3, abs=1e-3)
     assert p.gui_traces.value is False  # trajectories off by default
+
+
+def test_every_n_has_a_position_of_its_own_on_the_log_slider_and_reads_back_as_itself(session):
+    n = session.panels.gui_steps
+    assert all(n.n_at(n.position(v)) == v for v in range(2, 2001))
+    assert n.position(1) == 0 and n.position(10 ** 6) == n.position(2000)  # clamped to the track
+    n.value = 741
+    assert n.value == 741 and n._slider.label == "N: time steps = 741"
 
 
 def test_compare_readout_does_not_repeat_the_sampler_name():

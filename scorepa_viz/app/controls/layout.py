@@ -15,6 +15,7 @@ from ...constants import MAX_SAMPLES
 from ...metrics import CA_THRESHOLD, PA_THRESHOLD, QDS_TAU
 from ...sampler_settings import SAMPLER_KNOBS, Knob, SamplerConfig
 from ..pacing import PACES
+from .log_slider import LogSlider
 
 REFERENCE_OPTIONS = ("ground truth", "input parts", "both", "none")
 DRAW_OPTIONS = ("meshes", "point clouds")
@@ -216,13 +217,15 @@ class Panels:
 
     @staticmethod
     def _control(gui: viser.GuiApi, knob: Knob, value, hint: str | None = None) -> viser.GuiInputHandle:
-        """A dropdown for a knob with choices, a slider (number box beside it) when it has marks, else a number
-        input; `hint` overrides the knob's own."""
+        """A dropdown for a knob with choices, a log slider for one spanning decades, a slider (number box
+        beside it) when it has marks, else a number input; `hint` overrides the knob's own."""
         hint, marks = hint or knob.hint, knob.marks
         if knob.choices:
             return gui.add_dropdown(knob.label, knob.choices, initial_value=value, hint=hint)
         lo, hi = (int(knob.lo), int(knob.hi)) if knob.integer else (knob.lo, knob.hi)
         value = int(value) if knob.integer else float(value)
+        if knob.log:
+            return LogSlider(gui, knob, value, hint)
         if marks is not None:  # every tick labelled with its value (a bare number draws an unlabelled tick)
             return gui.add_slider(knob.label, min=lo, max=hi, step=knob.step, initial_value=value,
                                   marks=tuple((m, f"{m:g}") for m in marks if lo <= m <= hi), hint=hint)
