@@ -78,9 +78,11 @@ def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD) -> np.
         for k in range(3):
             mirror = pc.copy()
             mirror[:, k] = -mirror[:, k]
+            # The mirror to the cloud and back are one term: a reflection M keeps distances, so the
+            # nearest point of the mirror to p is as far as the nearest point of the cloud to M p.
+            # One tree and one query per plane, not two.
             there = tree.query(mirror)[0].mean()
-            back = cKDTree(mirror).query(pc)[0].mean()
-            out[i, k] = float((there + back) / (2 * radius) < threshold)  # a mirror has the same radius
+            out[i, k] = float(there / radius < threshold)  # (there + back) / (2 radius), back = there
     return out
 
 
