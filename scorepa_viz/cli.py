@@ -123,6 +123,9 @@ def main(argv: list[str]) -> int:
             raise
         print(f"scorepa-viz: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader left early (`scorepa-viz --help | head`): no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush cannot fail again
+        return 1
     except KeyboardInterrupt as e:  # Ctrl-C, SIGINT or SIGTERM (signals.interruptible): 130 or 143
         print(f"scorepa-viz: {describe_interrupt(e)}", file=sys.stderr)
         return exit_status(e)

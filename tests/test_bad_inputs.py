@@ -730,3 +730,14 @@ def test_a_url_segment_longer_than_a_file_name_is_a_414_and_255_characters_a_404
     assert status("/" + "a" * 255) == 404
     assert status("/deeper/" + "b" * 400 + "/x.js?y=1") == 414
     assert status("/") == 200  # the viewer itself is still served
+
+
+def test_help_into_a_reader_that_leaves_early_prints_no_traceback():
+    """`scorepa-viz train --help | head -1`: the pipe closes while the help is written."""
+    process = subprocess.Popen([sys.executable, "-m", "scorepa_viz", "train", "--help"], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    assert process.stdout.readline()  # the reader takes one line, then leaves
+    process.stdout.close()
+    _, stderr = process.communicate(timeout=120)
+    assert "Traceback" not in stderr and "BrokenPipeError" not in stderr, stderr[-2000:]
+    assert process.returncode in (0, 1)
