@@ -366,6 +366,7 @@ def test_the_video_and_the_replay_caption_carry_the_viewers_narration(session):
 
 def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link_carries_it(session):
     from scorepa_viz.app.links import apply_state, current_state, from_query, to_query
+    from scorepa_viz.app.scene.labels import LABEL_EM_PX
     from scorepa_viz.app.scene.stage import CAPTION_SCALE, LABEL_SCALE, LABEL_ZOOM_MIN
 
     session.panels.gui_autoplay.value = False
@@ -376,8 +377,9 @@ def test_presentation_mode_enlarges_the_caption_labels_and_panel_font_and_a_link
     session.panels.gui_present.value = True
     assert labels() == {LABEL_SCALE[True]} and stage._caption.font_screen_scale == CAPTION_SCALE[True]
     assert "--mantine-font-size-sm" in session.panels.gui_present_style.content
-    # labels of about 24 px on the result, with shorter lines (no SCD; PA and CA each on its own)
-    assert 14 * LABEL_SCALE[True] >= 23.5
+    # labels of about 24 px on the result (viser: a 12 px em per unit of scale), with shorter lines
+    # (no SCD; PA and CA each on its own)
+    assert LABEL_EM_PX * LABEL_SCALE[True] >= 23.5
     session.show_frame(session.frames - 1)
     texts = [n.label.text for n in stage.lanes[0]]
     assert all("SCD" not in t and t.count("\n") >= 2 for t in texts) and any(t.startswith("★ sample") for t in texts)
@@ -420,3 +422,36 @@ def test_the_result_draws_each_samples_failed_contacts_in_red_until_unticked(ses
     session.panels.gui_failed.value = True
     session.show_frame(0)  # off the result: no metrics, no segments
     assert all(n.failed is None for n in lane)
+
+
+@pytest.mark.parametrize("present", [False, True])
+def test_the_caption_sits_over_the_results_three_line_labels_at_the_cameras_scale(session, present):
+    """The caption's bottom clears the labels' top, in pixels at the framed camera's scale, from the
+    first frame to the result (where the labels grow to three lines), and does not move between."""
+    from scorepa_viz.app.scene.labels import CAPTION_SCALE, LABEL_EM_PX, LABEL_SCALE, LINE_EM
+    p, stage = session.panels, session.stage
+    p.gui_autoplay.value, p.gui_failed.value = False, False
+    p.gui_present.value = present
+    run_to_end(session, k=4)
+
+    def clears_the_labels() -> int:
+        rise_px = (stage._caption.position[1] - stage.shape.label_y) * stage._px_per_unit
+        lines = max(n.label.text.count("\n") + 1 for n in stage.lanes[0])
+        label_px = lines * LINE_EM * LABEL_EM_PX * LABEL_SCALE[present] * stage._label_zoom
+        assert rise_px >= label_px + 0.5 * LABEL_EM_PX * CAPTION_SCALE[present], (rise_px, label_px)
+        return lines
+
+    heights = []
+    for frame in (session.frames // 2, session.frames - 2, session.frames - 1):
+        session.show_frame(frame)
+        lines = clears_the_labels()
+        heights.append(stage._caption.position[1])
+    assert lines == 3  # the result's labels: name, then the metrics
+    assert heights[1] == pytest.approx(heights[2])  # no jump when the scores come in (the same camera)
+    p.gui_failed.value = True  # the failed contacts' line, where a sample has some, lifts the caption
+    session.show_frame(session.frames - 1)
+    assert clears_the_labels() >= 3
+    # the scale is the camera's: pixels per unit at the layout's depth, from the canvas height and fov
+    (_, fov, _, height), camera = stage._viewport(), session.target.initial_camera
+    depth = np.linalg.norm(np.asarray(camera.position) - np.asarray(camera.look_at))
+    assert stage._px_per_unit == pytest.approx(height / (2 * depth * np.tan(fov / 2)), rel=1e-6)

@@ -177,6 +177,12 @@ class PreparedShape:
     def num_parts(self) -> int:
         return self.part_pcs.shape[1]
 
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (3,) the bounding box of the assembled ground truth (its real parts), around its origin."""
+        pts = apply_pose7(torch.as_tensor(self.gt_pose7, dtype=torch.float32), self.part_pcs[0].float())  # (P, N, 3)
+        pts = pts[self.valid[0]].reshape(-1, 3).numpy()
+        return pts.min(0).astype(np.float64), pts.max(0).astype(np.float64)
+
 
 def prepare_shape(res: Resources, index: int) -> PreparedShape:
     """Read shape `index`, collate it, and compute everything that depends only on its parts."""

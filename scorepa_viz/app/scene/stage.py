@@ -11,16 +11,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 import viser
 
-from ...geometry import apply_pose7
 from . import nodes as sc
 from ..pacing import FINAL_PHASES
 from ..controls.layout import DRAW_OPTIONS, POSE_OPTIONS, Panels
 from ..trace import RunTrace, RunScores, narrate_rows, wrapped
 from ..resources import PreparedShape
-from .labels import CAPTION_CHARS, CAPTION_SCALE, LABEL_SCALE, LABEL_ZOOM_MIN, POSES_SHOWN, REF_LABELS, ref_label, score_label
+from .labels import (CAPTION_CHARS, CAPTION_SCALE, LABEL_SCALE, LABEL_ZOOM_MIN, POSES_SHOWN, REF_LABELS, caption_rise,
+                     ref_label, score_label)
 
 
 PANEL_PX = 330  # width of viser's control panel over the right of the canvas, CSS pixels
@@ -29,18 +28,10 @@ PANEL_PX = 330  # width of viser's control panel over the right of the canvas, C
 FRAME_FOV = math.radians(45.0)
 
 
-def shape_box(shape: PreparedShape) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) (3,) the bounding box of `shape`'s assembled ground truth (its real parts), around its origin."""
-    pts = apply_pose7(torch.as_tensor(shape.gt_pose7, dtype=torch.float32), shape.part_pcs[0].float())  # (P, N, 3)
-    pts = pts[shape.valid[0]].reshape(-1, 3).numpy()
-    return pts.min(0).astype(np.float64), pts.max(0).astype(np.float64)
-
-
 # The camera follows the noise in: at noise level σ it also frames FOLLOW_SIGMA σ
 # beyond the layout (where most parts of the noise-free mean x̄ are), at most FOLLOW_CAP layouts.
 FOLLOW_SIGMA = 1.0
 FOLLOW_CAP = 1.0
-CAPTION_RISE = 0.55  # how far above the samples' labels the narration sits (shape units)
 
 
 class Stage:
@@ -58,10 +49,12 @@ class Stage:
         self._best: list[viser.LineSegmentsHandle] = []
         self._ground: viser.GridHandle | None = None
         self._camera_key: tuple | None = None
-        self._box: tuple | None = None  # (shape, lo, hi): shape_box of the shape shown
+        self._box: tuple | None = None  # (shape, lo, hi): the box of the shape shown (PreparedShape.box)
         self._caption: viser.LabelHandle | None = None  # the narration over the samples (`narrate`)
         self._caption_state: tuple | None = None  # (text, position) it was last given
         self._label_zoom = 1.0  # how much smaller the follow-in view draws the layout (labels shrink with it)
+        self._px_per_unit = 68.0  # CSS pixels per shape unit at the layout's depth, as last framed
+        self._narrated: tuple | None = None  # (recordings, frame) the caption last narrated
         self._sigma_shown, self._watching_resize = None, False  # the camera's σ(t) on show; presentation mode's resize hook
 
     # -- references --------------------------------------------------------------------------------
@@ -115,7 +108,7 @@ class Stage:
         """Where everything sits for the current shape, K, rows and references (scene.plan_layout)."""
         s = self.shape
         if self._box is None or self._box[0] is not s:
-            self._box = (s, *shape_box(s))
+            self._box = (s, *s.box())
         _, lo, hi = self._box
         bglobal = s.bglobal_pose7 is not None and bool(self.panels.gui_bglobal.value)
         return sc.plan_layout(lo, hi, self.k_shown(), max(len(self.lane_names), 1), bglobal,
@@ -172,7 +165,7 @@ class Stage:
         """
         if self.shape is None:
             return
-        aspect, fov, panel = self._viewport()
+        aspect, fov, panel, height = self._viewport()
         corners = self.layout().corners()
         margin = self.follow_margin(corners, sigma) if sigma is not None else 0.0
         key = (corners.round(3).tobytes(), aspect, fov, margin)  # a new shape, K, row, reference or σ re-frames
@@ -185,10 +178,13 @@ class Stage:
         self._label_zoom = max(LABEL_ZOOM_MIN, size / (size + 2 * margin)) if size > 0 else 1.0
         self.apply_presentation()
         position, look_at = self.fit_camera(aspect, fov, panel, margin)
+        self._px_per_unit = height / (2 * max(float(np.linalg.norm(position - look_at)), 1e-6) * math.tan(fov / 2))
         camera = self.target.camera if isinstance(self.target, viser.ClientHandle) else self.target.initial_camera
         camera.fov = fov
         camera.position = position  # position first: the client moves the look-at point along with it
         camera.look_at = look_at
+        if self._narrated is not None:  # the caption's height follows the new scale (and presentation mode)
+            self.narrate(*self._narrated)
 
     @staticmethod
     def follow_margin(corners: np.ndarray, sigma: float) -> float:
@@ -198,8 +194,8 @@ class Stage:
         step = size / 20
         return round(min(FOLLOW_SIGMA * sigma, FOLLOW_CAP * size) / step) * step
 
-    def _viewport(self) -> tuple[float, float, float]:
-        """(aspect, vertical fov, share of the width under the GUI panel) of the client's canvas.
+    def _viewport(self) -> tuple[float, float, float, int]:
+        """(aspect, vertical fov, share of the width under the GUI panel, height in CSS pixels) of the client's canvas.
 
         Before the client has reported its camera (and for a server's initial camera): 1280x800.
         """
@@ -210,7 +206,7 @@ class Stage:
             except AssertionError:  # no camera message from the browser yet
                 pass
         width, height = max(int(width), 1), max(int(height), 1)
-        return round(width / height, 3), FRAME_FOV, min(PANEL_PX / width, 0.5)
+        return round(width / height, 3), FRAME_FOV, min(PANEL_PX / width, 0.5), height
 
     @property
     def framed(self) -> bool:
@@ -224,7 +220,7 @@ class Stage:
                 nodes.remove()
         for marker in self._best:
             marker.remove()
-        self.lanes, self.lane_names, self._best, self._lanes_key = [], (), [], None
+        self.lanes, self.lane_names, self._best, self._lanes_key, self._narrated = [], (), [], None, None
 
     def ensure_lanes(self, k: int, names: tuple[str, ...]) -> None:
         """Nodes for len(names) rows of k assemblies; reused when the layout is unchanged."""
@@ -295,10 +291,10 @@ class Stage:
             self._draw_lane(rec, nodes, j, noisy, trace_len, arrow_scale, (lo, hi))
             lines.append((f"**{rec.name}** " if len(recs) > 1 else "") + rec.readout(j))
         lines.append(POSES_SHOWN[noisy])
-        self.narrate(recs, frame)
         if recs:  # the noisy start framed wider, then followed in (both modes: else its parts are out of view)
             self._sigma_shown = float(recs[0].sigma[min(frame, recs[0].n_frames - 1)])
             self.frame_camera(sigma=self._sigma_shown)
+        self.narrate(recs, frame)  # after the framing: the caption's height follows the camera's scale
         return lines
 
     def presenting(self) -> bool:  # presentation mode
@@ -326,11 +322,13 @@ class Stage:
     def narrate(self, recs: list[RunTrace], frame: int) -> None:
         """The caption over the samples: what the update shown does (trace.NARRATION), in large type;
         one line per row when the rows are in different phases (PC beside FPC)."""
-        p = self.panels
+        p, self._narrated = self.panels, (recs, frame)
         said = narrate_rows(recs, frame, bool(p.gui_equation.value)) if p.gui_caption.value and self.lanes else ""
         text = wrapped(said, CAPTION_CHARS[self.presenting()])
         origins = self.layout().samples if self.shape is not None else np.zeros((1, 1, 3))  # (lanes, K, 3)
-        y = (self.shape.label_y if self.shape is not None else 0.0) + CAPTION_RISE
+        lines = max((n.label.text.count("\n") + 1 for lane in self.lanes for n in lane), default=1)
+        rise = caption_rise(lines, self.presenting(), self._label_zoom, self._px_per_unit)  # over the labels
+        y = (self.shape.label_y if self.shape is not None else 0.0) + rise
         position = (float(origins[..., 0].mean()), float(y), float(origins[..., 2].min()))
         if self._caption_state == (text, position):
             return
@@ -379,6 +377,8 @@ class Stage:
                 nodes.set_failed_contacts(self.scene, failed if shown else None)
             self._best[l].points = self._best_points(self.layout(), l, s.best)
             self._best[l].visible = several
+        if self._narrated is not None:  # a fourth line (failed contacts) lifts the caption
+            self.narrate(*self._narrated)
 
     def unmark_scores(self) -> None:
         """Plain sample labels and no best marker (the final metrics are not on show)."""
