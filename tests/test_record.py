@@ -138,6 +138,27 @@ def test_renders_are_budgeted_and_every_still_works():
             plan_video(sigma, phase, 30, **bad)
 
 
+def test_a_video_follows_the_noise_in_wide_at_the_start_and_on_the_layout_at_the_end():
+    """capture_video's default camera (video.follow_camera): the viewer's follow-in framing per frame."""
+    from scorepa_viz.app.capture.video import follow_camera, look_at_wxyz
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    session = Session(server, tiny_resources(assembling=True))
+    try:
+        session.panels.gui_autoplay.value = False
+        small_run(session, steps=STEPS, final=FINAL, k=2)
+        click(session.panels.gui_sample)
+        assert session.wait(30)
+        stage, last = session.stage, session.frames - 1
+        (w0, p0, _), (w1, p1, fov) = follow_camera(session, 0, SIZE), follow_camera(session, last, SIZE)
+        position, look_at = stage.fit_camera(SIZE[0] / SIZE[1], fov)  # the layout alone, no panel
+        assert np.allclose(p1, position) and np.allclose(w1, look_at_wxyz(position, look_at))
+        assert np.linalg.norm(p0 - look_at) > 1.5 * np.linalg.norm(p1 - look_at)  # σ 25 at the start: wide
+        assert np.allclose(w0, w1, atol=1e-6)  # the same direction: it moves in, it does not turn
+    finally:
+        session.close()
+        server.stop()
+
+
 def test_file_names_say_the_category_once():
     session = SimpleNamespace(res=SimpleNamespace(category="chair"),
                               shape=SimpleNamespace(record=SimpleNamespace(shape_id="chair_0012")),

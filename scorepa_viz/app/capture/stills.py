@@ -21,13 +21,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 import viser
-import viser.transforms as vtf
 from PIL import Image, ImageDraw
 
 from ..trace import Cancelled
 from ..session import Session
 from .captions import _font, run_stem
-from .video import render_frame
+from .video import look_at_wxyz, render_frame
 
 DEFAULT_SIGMAS = (5.0, 1.0, 0.3, 0.1, 0.03)
 PANEL = (360, 360)  # one filmstrip panel, width x height, pixels
@@ -61,16 +60,6 @@ def nearest_frames(sigma: np.ndarray, levels: Sequence[float], n_frames: int | N
         gap = np.abs(s - math.log(level))
         out.append(int(np.flatnonzero(gap <= gap.min() + 1e-12)[-1]))
     return out
-
-
-def look_at_wxyz(position, look_at, up=(0.0, 1.0, 0.0)) -> np.ndarray:
-    """The wxyz orientation of a viser camera at `position` looking at `look_at` (OpenCV axes: +z forward, +y down)."""
-    forward = np.asarray(look_at, np.float64) - np.asarray(position, np.float64)
-    forward /= np.linalg.norm(forward)
-    right = np.cross(forward, np.asarray(up, np.float64))
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    return vtf.SO3.from_matrix(np.stack([right, down, forward], axis=1)).wxyz
 
 
 def assembly_camera(origin, centre_y: float = 0.0, aspect: float = 1.0, fov_deg: float = 40.0,

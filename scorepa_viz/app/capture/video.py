@@ -20,10 +20,12 @@ from typing import Callable, Iterator
 
 import numpy as np
 import viser
+import viser.transforms as vtf
 from PIL import Image
 
 from ...atomic import check_output_path
 from ..trace import Cancelled
+from ..scene.stage import FRAME_FOV
 from ..session import Session
 from .captions import Caption, annotate, caption, metrics_lines, run_title, title_card
 from .encode import write_video
@@ -66,6 +68,27 @@ def settle_camera(client: viser.ClientHandle, quiet_s: float = 0.5, timeout_s: f
             last, since = now, time.monotonic()
         elif time.monotonic() - since >= quiet_s:
             return
+
+
+def look_at_wxyz(position, look_at, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """The wxyz orientation of a viser camera at `position` looking at `look_at` (OpenCV axes: +z forward, +y down)."""
+    forward = np.asarray(look_at, np.float64) - np.asarray(position, np.float64)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(up, np.float64))
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    return vtf.SO3.from_matrix(np.stack([right, down, forward], axis=1)).wxyz
+
+
+def follow_camera(session: Session, frame: int, size: tuple[int, int], fov: float = FRAME_FOV) -> tuple:
+    """(wxyz, position, fov) of the viewer's follow-in framing at recorded `frame`, for a video of `size`
+    (width, height) with no panel: the layout and σ(t) beyond it (Stage.follow_margin), so the noisy
+    start keeps its parts in view and the camera follows them in as they settle."""
+    stage, rec = session.stage, session.recordings[0]
+    sigma = float(rec.sigma[min(frame, rec.n_frames - 1)])
+    margin = stage.follow_margin(stage.layout().corners(), sigma)
+    position, look_at = stage.fit_camera(size[0] / size[1], fov, 0.0, margin)
+    return look_at_wxyz(position, look_at), position, fov
 
 
 def video_framing(session: Session, aspect: float, fov: float) -> tuple[np.ndarray, np.ndarray]:
@@ -111,8 +134,9 @@ def capture_video(session: Session, path: str | os.PathLike, every: int | None =
     evenly in log σ(t); default a 10 s video). session: a client session (its browser tab renders
     the frames). size: (width, height), even; the video is exactly that size. fmt: "mp4" or "gif"
     (default: from the extension). camera: (wxyz, position, fov) for every frame (default: the
-    tab's view when the capture starts, so orbiting meanwhile does not shake the video). Trajectories
-    are off while it renders; the final metrics show only on the held last frame.
+    viewer's follow-in framing at each frame's σ(t), `follow_camera`: the noisy start wide, then in
+    on the parts; orbiting the tab meanwhile does not shake the video). Trajectories are off while
+    it renders; the final metrics show only on the held last frame.
 
     Written atomically: to a temporary file beside `path`, re-opened and its frames counted, then
     renamed over `path`. On any failure, Cancelled (`cancel()` turned true between frames) or an
@@ -127,7 +151,7 @@ def capture_video(session: Session, path: str | os.PathLike, every: int | None =
     plan = _plan(recs, fmt, fps, frames=frames, duration=duration, every=every, title_s=title_s, hold_s=hold_s,
                  render_fps=render_fps)
     check_output_path(path)
-    camera = camera if camera is not None else camera_pose(session.target)
+    pose = (lambda f: camera) if camera is not None else (lambda f: follow_camera(session, f, size))
     title = run_title(session)
     last, equation = session.frames - 1, bool(session.panels.gui_equation.value)
 
@@ -142,7 +166,7 @@ def capture_video(session: Session, path: str | os.PathLike, every: int | None =
                 if cancel():
                     raise Cancelled
                 shown = f
-                raw = _render(session, f, size, camera, twice=done == 0 or f == last)
+                raw = _render(session, f, size, pose(f), twice=done == 0 or f == last)
                 cap = caption(recs, f, title, equation)
                 if f == last and session.scores:  # the metrics arrive with the result, not before
                     cap = Caption(cap.title, cap.lines[:-1] + metrics_lines(recs, session.scores), 1.0, cap.narration)
