@@ -123,9 +123,15 @@ def main(argv: list[str]) -> int:
             raise
         print(f"scorepa-viz: error: {e}", file=sys.stderr)
         return 2
-    except BrokenPipeError:  # the reader left early (`scorepa-viz --help | head`): no traceback
+    except BrokenPipeError:  # the reader left early (`scorepa-viz train --help | head`): no traceback
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush cannot fail again
         return 1
+    except SystemExit:  # tyro's --help exits from inside the parse: flushed here, not in the teardown,
+        try:  # where a reader that left early would print "Exception ignored ... BrokenPipeError"
+            sys.stdout.flush()
+        except BrokenPipeError:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise
     except KeyboardInterrupt as e:  # Ctrl-C, SIGINT or SIGTERM (signals.interruptible): 130 or 143
         print(f"scorepa-viz: {describe_interrupt(e)}", file=sys.stderr)
         return exit_status(e)
@@ -149,7 +155,10 @@ def entrypoint() -> None:
         run_own_exit_handlers()
     else:
         atexit._run_exitfuncs()  # what a normal exit runs, then no teardown: nothing is left to tear down
-    sys.stdout.flush()
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:  # the reader left early: what it did not take is dropped
+        pass
     sys.stderr.flush()
     os._exit(status)
 

@@ -732,12 +732,16 @@ def test_a_url_segment_longer_than_a_file_name_is_a_414_and_255_characters_a_404
     assert status("/") == 200  # the viewer itself is still served
 
 
-def test_help_into_a_reader_that_leaves_early_prints_no_traceback():
-    """`scorepa-viz train --help | head -1`: the pipe closes while the help is written."""
-    process = subprocess.Popen([sys.executable, "-m", "scorepa_viz", "train", "--help"], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
-    assert process.stdout.readline()  # the reader takes one line, then leaves
-    process.stdout.close()
-    _, stderr = process.communicate(timeout=120)
-    assert "Traceback" not in stderr and "BrokenPipeError" not in stderr, stderr[-2000:]
-    assert process.returncode in (0, 1)
+@pytest.mark.parametrize("args", [["train", "--help"], ["--help"]])
+def test_help_into_a_reader_that_left_prints_no_traceback(args):
+    """`scorepa-viz train --help | head -1`: the reader has gone when the help is written (a pipe
+    whose read end is closed, so every write fails, whatever the pipe's buffer holds)."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        r = subprocess.run([sys.executable, "-m", "scorepa_viz", *args], stdout=write_end, stderr=subprocess.PIPE,
+                           text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert "Traceback" not in r.stderr and "BrokenPipeError" not in r.stderr, r.stderr[-2000:]
+    assert r.returncode in (0, 1), r.returncode

@@ -103,6 +103,27 @@ def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(br
 
 
 @pytest.mark.slow
+def test_the_caption_counts_css_pixels_on_a_high_dpi_screen(browser, viewer):
+    """Labels are sized in CSS pixels, the canvas reports device pixels: at a device pixel ratio of 2
+    the caption's scale (pixels per unit) is the CSS one, else it would sit half as high over the labels."""
+    page = browser.new_page(device_scale_factor=2)
+    try:
+        page.goto(viewer.url)
+        page.get_by_role("button", name="Sample").wait_for(timeout=TIMEOUT_MS)
+        session = viewer.wait_for_session()
+        stage = session.stage
+        assert stage.device_pixel_ratio == 2  # read by the link's probe before the session is handed out
+        wait_until(lambda: session.target.camera.image_height > 1.2 * page.evaluate("innerHeight"))
+        stage.frame_camera(force=True)
+        aspect, fov, panel, _ = stage._viewport()
+        position, look_at = stage.fit_camera(aspect, fov, panel)
+        css = page.evaluate("innerHeight") / (2 * np.linalg.norm(position - look_at) * np.tan(fov / 2))
+        assert stage._px_per_unit == pytest.approx(css, rel=0.3)  # viser may lower its canvas ratio to 75 %
+    finally:
+        page.close()
+
+
+@pytest.mark.slow
 def test_the_n_slider_is_even_in_log_n_shows_n_and_its_ticks_do_not_overlap(browser, viewer):
     page = open_viewer(browser, viewer)
     try:
@@ -120,11 +141,11 @@ def test_the_n_slider_is_even_in_log_n_shows_n_and_its_ticks_do_not_overlap(brow
         boxes = [m.bounding_box() for m in labels]
         assert all(a["x"] + a["width"] <= b["x"] for a, b in zip(boxes, boxes[1:])), boxes
         thumb.focus()
-        for _ in range(30):  # the keys step the track finely: N goes up one at a time, skipping none
+        n = p.gui_steps
+        presses = n.position(251) - n.position(250)  # the keys step the track finely: N 251, skipping none
+        for _ in range(presses):
             page.keyboard.press("ArrowRight")
-            if shown_n(page) != 250:
-                break
-        wait_until(lambda: p.gui_steps.value == 251 and shown_n(page) == 251)
+        wait_until(lambda: n.value == 251 and shown_n(page) == 251)
         p.gui_steps.value = 741  # as a link does: any N, shown as itself
         wait_until(lambda: shown_n(page) == 741)
         assert p.gui_steps.value == 741

@@ -278,6 +278,12 @@ def test_every_n_has_a_position_of_its_own_on_the_log_slider_and_reads_back_as_i
     assert n.position(1) == 0 and n.position(10 ** 6) == n.position(2000)  # clamped to the track
     n.value = 741
     assert n.value == 741 and n._slider.label == "N: time steps = 741"
+    seen = []
+    n.on_update(lambda _: seen.append(n.value))
+    n._slider.value = n.position(2) + 5  # the track moves within N 2 (a key press at small N): no callback
+    n.value = 2
+    n._slider.value = n.position(2) + 5
+    assert seen == [2] and n.value == 2
 
 
 def test_compare_readout_does_not_repeat_the_sampler_name():

@@ -30,6 +30,7 @@ from ..sampler_settings import SAMPLER_KNOBS, SamplerConfig
 from .controls.layout import SEED_MAX
 
 URL_KEY = "scorepa-url"  # our localStorage key (viser stores it as "viser-user:scorepa-url")
+DPR_KEY = "scorepa-dpr"  # the tab's devicePixelRatio, written by the same probe (Stage.device_pixel_ratio)
 TRUE = ("1", "true", "yes", "on")
 FALSE = ("0", "false", "no", "off", "")
 
@@ -209,7 +210,8 @@ class Links:
         query = self.query
         # The probe stores the page's address for the server to read (see the module docstring).
         probe = (f'<img src="data:," alt="" style="display:none" '
-                 f'onerror="localStorage.setItem(\'viser-user:{URL_KEY}\', location.href)">')
+                 f'onerror="localStorage.setItem(\'viser-user:{URL_KEY}\', location.href); '
+                 f'localStorage.setItem(\'viser-user:{DPR_KEY}\', String(devicePixelRatio))">')
         copy_js = html.escape(f"navigator.clipboard.writeText(location.origin + location.pathname + "
                               f"{json.dumps('?' + query)}); this.textContent = 'Copied';", quote=True)
         self.gui_link.content = (
@@ -232,6 +234,7 @@ class Links:
             if url is None:
                 time.sleep(0.1)
         state = self.start
+        self._read_pixel_ratio(client)
         if url:
             self.page_url = url
             try:
@@ -243,6 +246,16 @@ class Links:
                 self.session.notify("Link not fully applied", "; ".join(problems), error=True)
             state = from_url.over(self.start)
         self._apply(state)
+
+    def _read_pixel_ratio(self, client: viser.ClientHandle) -> None:
+        """The tab's device pixels per CSS pixel, for the caption's height (labels are sized in CSS
+        pixels, the canvas reports device pixels); 1 when the probe could not say."""
+        try:
+            ratio = float(client.local_storage.get_item(DPR_KEY, timeout=2.0) or 1.0)
+        except (RuntimeError, TimeoutError, ValueError):
+            return
+        if 0.25 <= ratio <= 8:
+            self.session.stage.device_pixel_ratio = ratio
 
     def _apply(self, state: LinkState) -> None:
         if not self.session.closed:

@@ -32,6 +32,7 @@ class LogSlider:
         self._assigned: float | None = None  # a value being assigned, as given (out of range: clamped by the callbacks)
         self._slider = gui.add_slider(self.labelled(value), min=0, max=positions, step=1,
                                       initial_value=self.position(value), marks=marks, hint=hint)
+        self._n = self.value  # the N the callbacks last saw
         # The box beside the track shows its position, not N: hidden (the label shows N).
         self._style = gui.add_html(f'<style>div:has(> [id="{self._slider._impl.uuid}"]) > .mantine-NumberInput-root'
                                    "{display:none}</style>")
@@ -59,7 +60,7 @@ class LogSlider:
     @value.setter
     def value(self, n: float) -> None:
         """Assign N: the callbacks run when N changes, as for a viser handle (an out-of-range N included,
-        so that they can clamp it and say so)."""
+        so that they can clamp it and say so); not when only the track position would."""
         position = self.position(n)
         unmoved = position == self._slider.value
         self._assigned = n
@@ -70,14 +71,19 @@ class LogSlider:
                 self._moved(None)
         finally:
             self._assigned = None
-        self._slider.label = self.labelled(self.value)
+        self._n = self.value
+        self._slider.label = self.labelled(self._n)
 
     def on_update(self, callback: Callable) -> Callable:
         self._callbacks.append(callback)
         return callback
 
     def _moved(self, event) -> None:
-        self._slider.label = self.labelled(self.value)
+        n = self.value
+        if n == self._n:  # the track moved within one N (at small N one spans hundreds of positions)
+            return
+        self._n = n
+        self._slider.label = self.labelled(n)
         for callback in list(self._callbacks):
             callback(event)
 

@@ -53,8 +53,9 @@ class Stage:
         self._caption: viser.LabelHandle | None = None  # the narration over the samples (`narrate`)
         self._caption_state: tuple | None = None  # (text, position) it was last given
         self._label_zoom = 1.0  # how much smaller the follow-in view draws the layout (labels shrink with it)
-        self._px_per_unit = 68.0  # CSS pixels per shape unit at the layout's depth, as last framed
-        self._narrated: tuple | None = None  # (recordings, frame) the caption last narrated
+        # CSS pixels per shape unit at the layout's depth as last framed; the tab's device pixels per CSS
+        # pixel (links.Links reads it: the canvas reports device pixels); what the caption last narrated
+        self._px_per_unit, self.device_pixel_ratio, self._narrated = 68.0, 1.0, None
         self._sigma_shown, self._watching_resize = None, False  # the camera's σ(t) on show; presentation mode's resize hook
 
     # -- references --------------------------------------------------------------------------------
@@ -178,7 +179,8 @@ class Stage:
         self._label_zoom = max(LABEL_ZOOM_MIN, size / (size + 2 * margin)) if size > 0 else 1.0
         self.apply_presentation()
         position, look_at = self.fit_camera(aspect, fov, panel, margin)
-        self._px_per_unit = height / (2 * max(float(np.linalg.norm(position - look_at)), 1e-6) * math.tan(fov / 2))
+        depth = max(float(np.linalg.norm(position - look_at)), 1e-6)
+        self._px_per_unit = height / self.device_pixel_ratio / (2 * depth * math.tan(fov / 2))
         camera = self.target.camera if isinstance(self.target, viser.ClientHandle) else self.target.initial_camera
         camera.fov = fov
         camera.position = position  # position first: the client moves the look-at point along with it
@@ -195,10 +197,8 @@ class Stage:
         return round(min(FOLLOW_SIGMA * sigma, FOLLOW_CAP * size) / step) * step
 
     def _viewport(self) -> tuple[float, float, float, int]:
-        """(aspect, vertical fov, share of the width under the GUI panel, height in CSS pixels) of the client's canvas.
-
-        Before the client has reported its camera (and for a server's initial camera): 1280x800.
-        """
+        """(aspect, vertical fov, share of the width under the GUI panel, height in device pixels) of the
+        client's canvas; 1280x800 before it has reported its camera (and for a server's initial camera)."""
         width, height = 1280, 800
         if isinstance(self.target, viser.ClientHandle):
             try:
@@ -292,9 +292,9 @@ class Stage:
             lines.append((f"**{rec.name}** " if len(recs) > 1 else "") + rec.readout(j))
         lines.append(POSES_SHOWN[noisy])
         if recs:  # the noisy start framed wider, then followed in (both modes: else its parts are out of view)
-            self._sigma_shown = float(recs[0].sigma[min(frame, recs[0].n_frames - 1)])
-            self.frame_camera(sigma=self._sigma_shown)
-        self.narrate(recs, frame)  # after the framing: the caption's height follows the camera's scale
+            self._sigma_shown, self._narrated = float(recs[0].sigma[min(frame, recs[0].n_frames - 1)]), (recs, frame)
+            self.frame_camera(sigma=self._sigma_shown)  # which narrates this frame when it re-frames
+        self.narrate(recs, frame)  # (a no-op then: the same text at the same place)
         return lines
 
     def presenting(self) -> bool:  # presentation mode
