@@ -17,7 +17,7 @@ from PIL import Image
 
 from browser_util import TIMEOUT_MS, wait_until
 from scorepa_viz.app.scene import nodes as sc
-from scorepa_viz.app.scene.stage import FRAME_FOV
+from scorepa_viz.app.scene.stage import FRAME_FOV, PANEL_PX
 from test_app_browser import number_box, open_viewer, shown_n, slider_row
 
 WIDE_TABLE = (np.array([-1.1, -0.35, -0.5]), np.array([1.1, 0.35, 0.5]))  # wider than the old 1.5 spacing
@@ -119,6 +119,7 @@ def test_the_caption_counts_css_pixels_on_a_high_dpi_screen(browser, viewer):
         position, look_at = stage.fit_camera(aspect, fov, panel)
         css = page.evaluate("innerHeight") / (2 * np.linalg.norm(position - look_at) * np.tan(fov / 2))
         assert stage._px_per_unit == pytest.approx(css, rel=0.3)  # viser may lower its canvas ratio to 75 %
+        assert panel == pytest.approx(PANEL_PX / page.evaluate("innerWidth"), rel=0.3)  # room for the panel too
     finally:
         page.close()
 

@@ -206,7 +206,7 @@ class Stage:
             except AssertionError:  # no camera message from the browser yet
                 pass
         width, height = max(int(width), 1), max(int(height), 1)
-        return round(width / height, 3), FRAME_FOV, min(PANEL_PX / width, 0.5), height
+        return round(width / height, 3), FRAME_FOV, min(PANEL_PX * self.device_pixel_ratio / width, 0.5), height
 
     @property
     def framed(self) -> bool:
