@@ -106,8 +106,11 @@ def test_typing_letters_into_a_number_box_shows_and_runs_the_last_valid_value(br
 def test_the_caption_counts_css_pixels_on_a_high_dpi_screen(browser, viewer):
     """Labels are sized in CSS pixels, the canvas reports device pixels: at a device pixel ratio of 2
     the caption's scale (pixels per unit) is the CSS one, else it would sit half as high over the labels."""
-    page = browser.new_page(device_scale_factor=2)
+    page = browser.new_page()  # a persistent context fixes its scale: emulate a DPR-2 screen through CDP
     try:
+        size = page.viewport_size
+        page.context.new_cdp_session(page).send("Emulation.setDeviceMetricsOverride", {
+            "width": size["width"], "height": size["height"], "deviceScaleFactor": 2, "mobile": False})
         page.goto(viewer.url)
         page.get_by_role("button", name="Sample").wait_for(timeout=TIMEOUT_MS)
         session = viewer.wait_for_session()
