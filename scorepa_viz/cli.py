@@ -39,8 +39,8 @@ from .data.dgl import DGLError
 from .data.h5format import DatasetError
 from .evaluate import EvalConfig, run_evaluation
 from .official import ExportOfficialConfig, ImportOfficialConfig, export_official_file, import_official_file
-from .signals import (describe as describe_interrupt, exit_status, interruptible, leave_quietly_on_signals,
-                      run_own_exit_handlers)
+from .signals import (describe as describe_interrupt, exit_status, flush_stdout_or_drop, interruptible,
+                      leave_quietly_on_signals, run_own_exit_handlers)
 from .train import TrainConfig, run_training
 
 
@@ -124,13 +124,10 @@ def main(argv: list[str]) -> int:
         print(f"scorepa-viz: error: {e}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # the reader left early (`scorepa-viz train --help | head`): no traceback
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush cannot fail again
+        flush_stdout_or_drop()
         return 1
     except SystemExit:  # tyro's --help exits from inside the parse: flushed here, not in the teardown,
-        try:  # where a reader that left early would print "Exception ignored ... BrokenPipeError"
-            sys.stdout.flush()
-        except BrokenPipeError:
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        flush_stdout_or_drop()  # where a reader that left would print "Exception ignored ... BrokenPipeError"
         raise
     except KeyboardInterrupt as e:  # Ctrl-C, SIGINT or SIGTERM (signals.interruptible): 130 or 143
         print(f"scorepa-viz: {describe_interrupt(e)}", file=sys.stderr)
@@ -155,10 +152,7 @@ def entrypoint() -> None:
         run_own_exit_handlers()
     else:
         atexit._run_exitfuncs()  # what a normal exit runs, then no teardown: nothing is left to tear down
-    try:
-        sys.stdout.flush()
-    except BrokenPipeError:  # the reader left early: what it did not take is dropped
-        pass
+    flush_stdout_or_drop()  # a reader that left early: what it did not take is dropped
     sys.stderr.flush()
     os._exit(status)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import atexit
 import os
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -57,6 +58,17 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
         self.exit_status = 128 + signum
+
+
+def flush_stdout_or_drop() -> bool:
+    """Flush stdout; when its reader has left (`scorepa-viz --help | head`), point it at /dev/null so
+    that no later flush fails again, and return False."""
+    try:
+        sys.stdout.flush()
+        return True
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return False
 
 
 def exit_status(e: BaseException) -> int:
