@@ -9,7 +9,7 @@
 # one run of BUDGET minutes with one cosine learning rate from LR down to 2e-5, validation on 8
 # grammar shapes every 1500 steps. Each checkpoint's JSON holds the exact commands of its history
 # (the chair: a 20-min benchmarks/quality.py run, then 85 min more from its weights at lr 5e-4; the
-# lamp: one 80-min run; the table: still the EdgeConv release, see its JSON).
+# lamp: one 80-min run; the table: one 75-min run, BUDGET=75).
 #
 # A run saves resumable state every 250 steps: after a kill, RESUME=1 continues it (same budget,
 # same schedule) instead of starting over with --overwrite. One job at a time, with both cores.
