@@ -6,7 +6,7 @@ import pytest
 
 from browser_util import launch
 
-SLOW_FIXTURES = {"ran"}  # test_bad_inputs' module fixture runs every CLI case (about a minute)
+SLOW_FIXTURES = {"ran"}  # test_bad_inputs' module fixture runs every CLI case
 BROWSER_FIXTURES = {"browser", "recorded"}  # fixtures that start chromium (test_record's `recorded` records a video)
 ROOT_FIXTURES = {"disks", "small_disk", "full_disk"}
 ROOT_TESTS = ("test_an_unwritable_destination_is_refused_before_the_work", "test_record_onto_a_full_disk")
@@ -22,6 +22,16 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.slow)
         if names & ROOT_FIXTURES or item.name.startswith(ROOT_TESTS):
             item.add_marker(pytest.mark.root)
+
+
+@pytest.fixture(scope="session")
+def warm_cli():
+    """`scorepa-viz` in children of one interpreter that has imported it already (see warm_cli.py)."""
+    from warm_cli import WarmCli
+
+    warm = WarmCli()
+    yield warm
+    warm.close()
 
 
 @pytest.fixture(scope="module")

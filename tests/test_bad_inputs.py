@@ -1,8 +1,11 @@
 """Bad inputs and faults (issue 18): one line on stderr, exit 2 (130 / 143 for SIGINT / SIGTERM), no
 traceback, no temporary or partial file left, an existing output left as it was.
 
-The CLI runs as a real subprocess, so exit codes and stderr are what a user sees. The cases are
-independent, so they run a few at a time (the module fixture `ran`); each test then checks one.
+Each case runs the CLI as a process of its own, so exit codes and stderr are what a user sees. The
+refusals run in children forked from one interpreter that has imported the CLI already
+(`warm_cli.WarmCli`: the imports were most of the minutes this module took); the signal cases
+start a fresh interpreter each. The cases are independent, so they run a few at a time (the
+module fixture `ran`); each test then checks one.
 The disk-full and read-only cases mount small tmpfs file systems, which needs root: without it they
 fail, loudly, rather than pass untested.
 """
@@ -40,6 +43,7 @@ from scorepa_viz.model import ModelConfig, ScoreNet
 from scorepa_viz.official import official_config
 from scorepa_viz.train import TrainConfig, _run_identity
 from tmpfs_util import needs_root, tmpfs
+from warm_cli import WarmCli
 
 TINY = ["--score-net.feat-len", "16", "--score-net.pointnet-channels", "8", "16", "--score-net.encoder-points", "32",
         "--optim.batch-size", "4", "--optim.noise-levels", "2", "--optim.warmup-steps", "2",
@@ -357,8 +361,8 @@ def make_world(root: Path, disks: Disks | None) -> World:
     return w
 
 
-def run_case(case: Case) -> dict:
-    """Run one case; returns the process result and what was found afterwards."""
+def run_case(case: Case, warm: WarmCli) -> dict:
+    """Run one case (a refusal in a child of `warm`); returns the process result and what was found afterwards."""
     before = {p: digest(p) for p in case.keep}
     t0 = time.time()
     if case.port_in_use:
@@ -366,9 +370,9 @@ def run_case(case: Case) -> dict:
             s.bind(("127.0.0.1", 0))
             s.listen()
             args = [str(s.getsockname()[1]) if a == "PORT" else a for a in case.args]
-            r = cli(*args, timeout=90)
+            r = warm.run(args, timeout=90)
     elif case.signal is None:
-        r = cli(*case.args, timeout=120)
+        r = warm.run(case.args, timeout=120)
     else:
         p = subprocess.Popen([sys.executable, "-m", "scorepa_viz", *map(str, case.args)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -387,14 +391,14 @@ def run_case(case: Case) -> dict:
 
 
 @pytest.fixture(scope="module")
-def ran(tmp_path_factory):
+def ran(tmp_path_factory, warm_cli):
     """Every case, three at a time (they are independent; the CLI's start-up dominates each)."""
     disks = Disks(tmp_path_factory.mktemp("disks")) if os.geteuid() == 0 else None
     try:
         world = make_world(tmp_path_factory.mktemp("inputs"), disks)
         cases = build_cases(world)
         with ThreadPoolExecutor(3) as pool:
-            futures = {name: pool.submit(run_case, c) for name, c in cases.items()}
+            futures = {name: pool.submit(run_case, c, warm_cli) for name, c in cases.items()}
             yield cases, {name: f.result() for name, f in futures.items()}
     finally:
         if disks is not None:
@@ -448,6 +452,30 @@ def test_an_unwritable_destination_is_refused_before_the_work(ran, name):
 def test_sigint_and_sigterm_clean_up_and_exit_130_or_143(ran, name):
     res = check_case(ran, name)
     assert getattr(res["r"], "still_running", True), "the command ended before the signal; make it longer"
+
+
+@pytest.mark.slow
+def test_a_warm_child_answers_as_a_fresh_process_does(warm_cli, tmp_path):
+    # The harness behind `ran`: what a refusal and a --help print, and their status, match `python -m
+    # scorepa_viz`; a signal reaches the child's own handlers, and a SIGKILL is reported as subprocess does.
+    for args in (["eval", "--category", "sofa"], ["data", "generate", "--help"], ["train", "--steps", "zero"]):
+        fresh, warm = cli(*args), warm_cli.run(args)
+        assert (warm.returncode, warm.stdout, warm.stderr) == (fresh.returncode, fresh.stdout, fresh.stderr), args
+    for signum, code in ((signal.SIGTERM, 143), (signal.SIGKILL, -signal.SIGKILL)):
+        out = tmp_path / f"g{signum}.h5"
+        p = warm_cli.popen(["data", "generate", "--category", "chair", "--num", "400", "--out", out])
+        deadline = time.time() + 60
+        while time.time() < deadline and not temporaries(tmp_path):
+            time.sleep(0.05)
+        p.send_signal(signum)
+        r = p.wait(60)
+        assert r.returncode == code, r.stderr[-1500:]
+        if signum == signal.SIGTERM:
+            assert_one_line_error(r, "interrupted (SIGTERM)", 143)
+            assert not temporaries(tmp_path)
+        else:
+            for leftover in temporaries(tmp_path):  # nothing ran to clean up
+                leftover.unlink()
 
 
 def test_an_interrupted_training_keeps_a_whole_log_and_a_loadable_state(ran):

@@ -211,8 +211,10 @@ def test_instance_one_hot_leaves_a_part_without_equivalents_all_zero():
 
 
 # -- bad input: one clear line, non-zero exit ---------------------------------------------------
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "scorepa_viz", *map(str, args)], capture_output=True, text=True)
+@pytest.fixture
+def run_cli(warm_cli):
+    """`scorepa-viz ARGS` as a process of its own, forked from an interpreter that has imported it."""
+    return lambda *args: warm_cli.run(args)
 
 
 def assert_one_line_error(r, needle):
@@ -222,11 +224,11 @@ def assert_one_line_error(r, needle):
     assert len(lines) == 1 and needle in lines[0], r.stderr
 
 
-def test_missing_file_is_a_clear_error(tmp_path):
+def test_missing_file_is_a_clear_error(run_cli, tmp_path):
     assert_one_line_error(run_cli("data", "preview", "--file", tmp_path / "nope.h5", "--out", tmp_path / "g.png"), "no such dataset file")
 
 
-def test_corrupt_file_is_a_clear_error(tmp_path, records):
+def test_corrupt_file_is_a_clear_error(run_cli, tmp_path, records):
     path = tmp_path / "c.h5"
     write_shapes(path, records["chair"][:2], category="chair", split="test")
     data = path.read_bytes()
@@ -242,7 +244,7 @@ def test_wrong_category_is_a_clear_error(tmp_path, records):
 
 
 @pytest.mark.parametrize("problem", ["zero_parts", "too_many_parts", "nan"])
-def test_bad_shapes_are_clear_errors(tmp_path, records, problem):
+def test_bad_shapes_are_clear_errors(run_cli, tmp_path, records, problem):
     rec = records["chair"][0]
     path = tmp_path / "bad.h5"
     write_shapes(path, [rec], category="chair", split="test")

@@ -1,8 +1,6 @@
 """The evaluation command: Table 1 / Table 2 forms, the JSON it writes, and its errors."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -25,15 +23,16 @@ def setup(tmp_path_factory):
     return d
 
 
-def run_eval(d, *extra):
-    return subprocess.run([sys.executable, "-m", "scorepa_viz", "eval", "--category", "chair",
-                           "--checkpoint", str(d / "chair.safetensors"), "--data", str(d / "chair.h5"),
-                           "--samples", "2", "--threads", "1", *map(str, extra)],
-                          capture_output=True, text=True, timeout=600)
+@pytest.fixture
+def run_eval(warm_cli):
+    """`scorepa-viz eval` of the tiny checkpoint in `d` on its two chairs, as a process of its own."""
+    return lambda d, *extra: warm_cli.run(["eval", "--category", "chair", "--checkpoint", d / "chair.safetensors",
+                                           "--data", d / "chair.h5", "--samples", "2", "--threads", "1", *extra],
+                                          timeout=600)
 
 
 @pytest.mark.slow
-def test_table1_form_writes_every_number_and_the_settings(setup, tmp_path):
+def test_table1_form_writes_every_number_and_the_settings(run_eval, setup, tmp_path):
     out = tmp_path / "t1.json"
     r = run_eval(setup, "--bglobal-checkpoint", setup / "chair_bglobal.safetensors", "--json-out", out)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -55,7 +54,7 @@ def test_table1_form_writes_every_number_and_the_settings(setup, tmp_path):
 
 
 @pytest.mark.slow
-def test_table2_form_sweeps_the_samplers(setup, tmp_path):
+def test_table2_form_sweeps_the_samplers(run_eval, setup, tmp_path):
     out = tmp_path / "t2.json"
     r = run_eval(setup, "--sampler-sweep", "--shapes", "1", "--json", out)  # --json: the short spelling
     assert r.returncode == 0, r.stderr[-2000:]
@@ -63,26 +62,24 @@ def test_table2_form_sweeps_the_samplers(setup, tmp_path):
     assert names == ["pc-300", "pc-400", "pc-500", "fpc-nodecay-300", "fpc-200", "fpc-250", "fpc-300"]
 
 
-def test_wrong_category_checkpoint_is_a_clear_error(setup, tmp_path):
+def test_wrong_category_checkpoint_is_a_clear_error(setup, tmp_path, warm_cli):
     save_checkpoint(tmp_path / "lamp.safetensors", ScoreNet(TINY), {"category": "lamp"})
-    r = subprocess.run([sys.executable, "-m", "scorepa_viz", "eval", "--category", "chair", "--checkpoint",
-                        str(tmp_path / "lamp.safetensors"), "--data", str(setup / "chair.h5")],
-                       capture_output=True, text=True)
+    r = warm_cli.run(["eval", "--category", "chair", "--checkpoint", tmp_path / "lamp.safetensors",
+                      "--data", setup / "chair.h5"])
     assert r.returncode == 2 and "trained on 'lamp'" in r.stderr and "Traceback" not in r.stderr
 
 
 @pytest.mark.slow
-def test_a_shape_with_more_parts_than_the_model_takes_is_a_clear_error(setup, tmp_path):
+def test_a_shape_with_more_parts_than_the_model_takes_is_a_clear_error(setup, tmp_path, warm_cli):
     small = ModelConfig(feat_len=16, pointnet_channels=(8,), encoder_points=32, instance_dim=2)
     save_checkpoint(tmp_path / "chair.safetensors", ScoreNet(small), {"category": "chair"})
-    r = subprocess.run([sys.executable, "-m", "scorepa_viz", "eval", "--category", "chair", "--checkpoint",
-                        str(tmp_path / "chair.safetensors"), "--data", str(setup / "chair.h5")],
-                       capture_output=True, text=True)
+    r = warm_cli.run(["eval", "--category", "chair", "--checkpoint", tmp_path / "chair.safetensors",
+                      "--data", setup / "chair.h5"])
     assert r.returncode == 2 and "the model takes at most 2" in r.stderr and str(setup / "chair.h5") in r.stderr
 
 
 @pytest.mark.slow
-def test_protocol_both_prints_both_tables_and_tags_every_row(setup, tmp_path):
+def test_protocol_both_prints_both_tables_and_tags_every_row(run_eval, setup, tmp_path):
     out = tmp_path / "both.json"
     r = run_eval(setup, "--protocol", "both", "--methods", "fpc-300", "--shapes", "1", "--json", out,
                  "--precision", "bf16")
@@ -100,7 +97,7 @@ def test_protocol_both_prints_both_tables_and_tags_every_row(setup, tmp_path):
 
 
 @pytest.mark.slow
-def test_predictions_out_holds_every_sample_in_the_dataset_order_and_rescores_to_the_table(setup, tmp_path):
+def test_predictions_out_holds_every_sample_in_the_dataset_order_and_rescores_to_the_table(run_eval, setup, tmp_path):
     import hashlib
 
     import h5py

@@ -28,12 +28,14 @@ def train_file(tmp_path_factory):
     return path
 
 
-def cli(*args, module=("-m", "scorepa_viz")):
-    return subprocess.run([sys.executable, *module, *map(str, args)], capture_output=True, text=True, timeout=600)
+@pytest.fixture
+def cli(warm_cli):
+    """`scorepa-viz ARGS` as a process of its own, forked from an interpreter that has imported it."""
+    return lambda *args: warm_cli.run(args, timeout=600)
 
 
 @pytest.mark.slow
-def test_training_logs_and_exports_a_loadable_checkpoint(train_file, tmp_path):
+def test_training_logs_and_exports_a_loadable_checkpoint(cli, train_file, tmp_path):
     out = tmp_path / "run"
     r = cli("train", "--category", "chair", "--data", train_file, "--out", out, "--steps", "4", *TINY)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -47,7 +49,7 @@ def test_training_logs_and_exports_a_loadable_checkpoint(train_file, tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_continues_exactly_where_a_paused_run_stopped(train_file, tmp_path):
+def test_resume_continues_exactly_where_a_paused_run_stopped(cli, train_file, tmp_path):
     straight, paused = tmp_path / "a", tmp_path / "b"
     assert cli("train", "--data", train_file, "--out", straight, "--steps", "6", *TINY).returncode == 0
     r = cli("train", "--data", train_file, "--out", paused, "--steps", "6", "--stop-at", "3", *TINY)
@@ -64,7 +66,7 @@ def test_resume_continues_exactly_where_a_paused_run_stopped(train_file, tmp_pat
 
 
 @pytest.mark.slow
-def test_bglobal_trains_and_exports(train_file, tmp_path):
+def test_bglobal_trains_and_exports(cli, train_file, tmp_path):
     out = tmp_path / "bg"
     r = cli("train", "--model", "bglobal", "--data", train_file, "--out", out, "--steps", "3", *TINY)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -77,15 +79,16 @@ def test_bglobal_trains_and_exports(train_file, tmp_path):
 @pytest.mark.slow
 def test_torchrun_data_parallel_with_two_cpu_processes(train_file, tmp_path):
     out = tmp_path / "ddp"
-    r = cli("--standalone", "--nproc_per_node", "2", "-m", "scorepa_viz", "train", "--data", train_file,
-            "--out", out, "--steps", "3", *TINY, module=("-m", "torch.distributed.run"))
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+                        "-m", "scorepa_viz", "train", "--data", str(train_file), "--out", str(out), "--steps", "3",
+                        *TINY], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     meta = load_checkpoint(out / "chair.safetensors").meta
     assert meta["training"]["world_size"] == 2
     assert len((out / "log.jsonl").read_text().splitlines()) == 3  # only rank 0 logs
 
 
-def test_missing_training_data_is_a_clear_error(tmp_path, train_file):
+def test_missing_training_data_is_a_clear_error(cli, tmp_path, train_file):
     r = cli("train", "--data", tmp_path / "none.h5", "--out", tmp_path / "x")
     assert r.returncode == 2 and "data generate" in r.stderr and "Traceback" not in r.stderr
     # The second of two files missing is named, before any work (no run directory written).
@@ -95,7 +98,7 @@ def test_missing_training_data_is_a_clear_error(tmp_path, train_file):
 
 
 @pytest.mark.slow
-def test_several_training_files_are_pooled(train_file, tmp_path):
+def test_several_training_files_are_pooled(cli, train_file, tmp_path):
     other = tmp_path / "families.h5"
     write_shapes(other, generate_records("chair", 5, seed=2, generator="families"), category="chair", split="train",
                  attrs={"generator": "families"})
@@ -152,7 +155,7 @@ def test_checkpoint_without_its_config_is_rejected(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_second_run_without_resume_or_overwrite_is_refused_and_the_first_is_kept(train_file, tmp_path):
+def test_a_second_run_without_resume_or_overwrite_is_refused_and_the_first_is_kept(cli, train_file, tmp_path):
     out = tmp_path / "run"
     assert cli("train", "--data", train_file, "--out", out, "--steps", "2", *TINY).returncode == 0
     before = (out / "last.pt").read_bytes()
@@ -180,7 +183,7 @@ def _overwrite_until_logged(args, out, timeout=120.0):
 
 
 @pytest.mark.slow
-def test_overwrite_keeps_the_earlier_run_aside_until_the_new_one_has_saved(train_file, tmp_path):
+def test_overwrite_keeps_the_earlier_run_aside_until_the_new_one_has_saved(cli, train_file, tmp_path):
     out = tmp_path / "run"
     assert cli("train", "--data", train_file, "--out", out, "--steps", "2", *TINY).returncode == 0
     state, log, export = ((out / n).read_bytes() for n in ("last.pt", "log.jsonl", "chair.safetensors"))
@@ -202,7 +205,7 @@ def test_overwrite_keeps_the_earlier_run_aside_until_the_new_one_has_saved(train
 
 
 @pytest.mark.slow
-def test_an_earlier_run_set_aside_by_a_killed_overwrite_is_refused_then_resumed(train_file, tmp_path):
+def test_an_earlier_run_set_aside_by_a_killed_overwrite_is_refused_then_resumed(cli, train_file, tmp_path):
     out = tmp_path / "run"
     assert cli("train", "--data", train_file, "--out", out, "--steps", "4", "--stop-at", "2", *TINY).returncode == 0
     state = (out / "last.pt").read_bytes()
@@ -220,7 +223,7 @@ def test_an_earlier_run_set_aside_by_a_killed_overwrite_is_refused_then_resumed(
 
 
 @pytest.mark.slow
-def test_resume_cuts_the_log_back_to_the_resumed_step(train_file, tmp_path):
+def test_resume_cuts_the_log_back_to_the_resumed_step(cli, train_file, tmp_path):
     out = tmp_path / "run"
     r = cli("train", "--data", train_file, "--out", out, "--steps", "6", "--stop-at", "3", *TINY)
     assert r.returncode == 0
@@ -234,7 +237,7 @@ def test_resume_cuts_the_log_back_to_the_resumed_step(train_file, tmp_path):
 
 @pytest.mark.parametrize("flag,value", [("--steps", "0"), ("--save-every", "0"), ("--val-every", "0"),
                                         ("--optim.graph-chunk", "0"), ("--log-std-frac", "1.5")])
-def test_bad_training_numbers_are_one_line_errors(train_file, tmp_path, flag, value):
+def test_bad_training_numbers_are_one_line_errors(cli, train_file, tmp_path, flag, value):
     r = cli("train", "--data", train_file, "--out", tmp_path / "run", *TINY, flag, value)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and flag in r.stderr, r.stderr
@@ -242,7 +245,7 @@ def test_bad_training_numbers_are_one_line_errors(train_file, tmp_path, flag, va
 
 
 @pytest.mark.slow
-def test_resuming_from_a_corrupt_state_is_a_one_line_error(train_file, tmp_path):
+def test_resuming_from_a_corrupt_state_is_a_one_line_error(cli, train_file, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     (out / "last.pt").write_bytes(b"not a torch file")
@@ -251,7 +254,7 @@ def test_resuming_from_a_corrupt_state_is_a_one_line_error(train_file, tmp_path)
 
 
 @pytest.mark.slow
-def test_init_starts_from_a_checkpoints_weights(train_file, tmp_path):
+def test_init_starts_from_a_checkpoints_weights(cli, train_file, tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
     assert cli("train", "--data", train_file, "--out", first, "--steps", "3", *TINY).returncode == 0
     # A learning rate of ~0 keeps the weights where --init put them, so the export must equal them.
@@ -269,7 +272,7 @@ def test_init_starts_from_a_checkpoints_weights(train_file, tmp_path):
 
 
 @pytest.mark.slow
-def test_init_from_another_categorys_checkpoint_is_refused(train_file, tmp_path):
+def test_init_from_another_categorys_checkpoint_is_refused(cli, train_file, tmp_path):
     first = tmp_path / "a"
     assert cli("train", "--data", train_file, "--out", first, "--steps", "1", *TINY).returncode == 0
     r = cli("train", "--category", "table", "--data", train_file, "--out", tmp_path / "b", "--steps", "1",
