@@ -105,7 +105,7 @@ def main(
             print(f"metrics (SCD/PA/CA/QDS/WQDS + SCD curve): {stats['metrics_seconds']:.2f} s; "
                   f"click-to-done seen in the browser: {wall:.2f} s; {os.cpu_count()} CPU cores")
 
-            last = session.num_frames - 1
+            last = session.frames - 1
             _shot(page, session, round(early * last), out / "viewer_early.png")
             _shot(page, session, last, out / "viewer_final.png")
             page.get_by_text("QDS =", exact=False).first.scroll_into_view_if_needed()
