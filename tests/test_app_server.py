@@ -410,3 +410,16 @@ def test_a_long_session_keeps_only_the_latest_notices(session):
     for i in range(NOTICES_KEPT + 20):
         session.notify("note", str(i))
     assert len(session.notices) == NOTICES_KEPT and session.notices[-1] == ("note", str(NOTICES_KEPT + 19))
+
+
+def test_presentation_modes_resize_refit_waits_for_the_drawing_lock(session):
+    # The refit runs on viser's thread when a browser window is resized; drawing while a run draws
+    # would interleave two frames' scene updates.
+    session.present(True)
+    done = threading.Event()
+    with session.drawing:
+        t = threading.Thread(target=lambda: (session.stage._refit(), done.set()))
+        t.start()
+        assert not done.wait(0.3), "re-fitted while another thread held the drawing lock"
+    assert done.wait(10)
+    t.join(10)

@@ -82,7 +82,7 @@ class Session:
                              defaults=res.initial_config(), k=res.default_k,
                              has_meshes=res.has_meshes, has_bglobal=res.bglobal is not None,
                              part_counts=res.part_counts(), categories=categories or (res.category,))
-        self.stage = Stage(target, self.panels)
+        self.stage = Stage(target, self.panels, self.drawing)
         self.charts = Charts(target.gui, self.panels, self)
         wire_controls(self)
         self.noising = ForwardNoising(self)

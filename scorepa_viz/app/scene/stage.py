@@ -3,7 +3,7 @@
 A `Stage` owns the scene nodes of one session and draws what it is told: a shape's references, K
 samples per sampler row at a recorded frame, the best-sample markers. Display choices (meshes or
 clouds, which references, traces, arrows) are read from the session's panels. Callers serialise
-drawing (the session's `_draw` lock).
+drawing (the session's `drawing` lock), and so does the one callback the stage registers itself.
 """
 
 from __future__ import annotations
@@ -21,26 +21,22 @@ from ..resources import PreparedShape
 from .labels import (CAPTION_CHARS, CAPTION_SCALE, LABEL_SCALE, LABEL_ZOOM_MIN, POSES_SHOWN, REF_LABELS, caption_rise,
                      ref_label, score_label)
 
-
 PANEL_PX = 330  # width of viser's control panel over the right of the canvas, CSS pixels
 # Framing sets this vertical field of view (viser's default is 75 deg): from farther away the back rows
 # shrink less against the front ones, so their screen-sized labels still fit between them.
 FRAME_FOV = math.radians(45.0)
 
-
 # The camera follows the noise in: at noise level σ it also frames FOLLOW_SIGMA σ
 # beyond the layout (where most parts of the noise-free mean x̄ are), at most FOLLOW_CAP layouts.
-FOLLOW_SIGMA = 1.0
-FOLLOW_CAP = 1.0
+FOLLOW_SIGMA, FOLLOW_CAP = 1.0, 1.0
 
 
 class Stage:
     """Scene nodes of one client (or of a server, in tests and exports): `refs`, `lanes`, ground, camera."""
 
-    def __init__(self, target: viser.ClientHandle | viser.ViserServer, panels: Panels):
-        self.target = target
-        self.scene = target.scene
-        self.panels = panels
+    def __init__(self, target: viser.ClientHandle | viser.ViserServer, panels: Panels, drawing):
+        self.target, self.scene, self.panels = target, target.scene, panels
+        self._drawing = drawing  # the session's drawing lock (a context manager)
         self.shape: PreparedShape | None = None
         self.refs: dict[str, sc.AssemblyNodes] = {}  # "gt", "input", "bglobal"
         self.lanes: list[list[sc.AssemblyNodes]] = []  # [row][sample]
@@ -316,8 +312,12 @@ class Stage:
             # The browser reports its canvas with each camera message: a resized window re-fits
             # (frame_camera's key holds the aspect); an orbit alone leaves the key, and the view, as it is.
             self._watching_resize = True
-            self.target.camera.on_update(
-                lambda _: self.frame_camera(sigma=self._sigma_shown) if self.presenting() else None)
+            self.target.camera.on_update(lambda _: self._refit())
+
+    def _refit(self) -> None:  # presentation mode's re-fit of a resized window, on viser's thread
+        with self._drawing:
+            if self.presenting():
+                self.frame_camera(sigma=self._sigma_shown)
 
     def narrate(self, recs: list[RunTrace], frame: int) -> None:
         """The caption over the samples: what the update shown does (trace.NARRATION), in large type;
