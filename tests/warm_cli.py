@@ -74,8 +74,7 @@ def serve() -> None:
     if threading.active_count() != 1:
         sys.exit(f"warm_cli: importing the CLI started threads {threading.enumerate()}; fork would be unsafe")
     pending = b""
-    running: dict[int, int] = {}  # pid -> id, until reaped
-    pids: dict[int, int] = {}  # id -> pid of the children not yet reaped
+    children: dict[int, int] = {}  # id -> pid, until reaped
     while True:
         readable, _, _ = select.select([0], [], [], 0.02)
         if readable:
@@ -87,21 +86,20 @@ def serve() -> None:
                 line, pending = pending.split(b"\n", 1)
                 request = json.loads(line)
                 if "signal" in request:
-                    if request["id"] in pids:
-                        os.kill(pids[request["id"]], request["signal"])
+                    if request["id"] in children:
+                        os.kill(children[request["id"]], request["signal"])
                     continue
                 pid = os.fork()
                 if pid == 0:
                     _child(request)
-                running[pid], pids[request["id"]] = request["id"], pid
+                children[request["id"]] = pid
                 _say({"id": request["id"], "pid": pid})
-        for pid in list(running):
+        for rid, pid in list(children.items()):
             done, status = os.waitpid(pid, os.WNOHANG)
             if done:
-                rid = running.pop(pid)
-                del pids[rid]
+                del children[rid]
                 _say({"id": rid, "returncode": os.waitstatus_to_exitcode(status)})
-    for pid in running:  # the test process is leaving: leave no child behind
+    for pid in children.values():  # the test process is leaving: leave no child behind
         os.kill(pid, 9)
         os.waitpid(pid, 0)
 
@@ -117,9 +115,6 @@ class WarmProcess:
     def __init__(self, cli: "WarmCli", rid: int, args: list[str], pid: int, done: Future, out: Path, err: Path):
         self._cli, self._id, self.args, self.pid, self._done = cli, rid, args, pid, done
         self._out, self._err = out, err
-
-    def poll(self) -> int | None:
-        return self._done.result() if self._done.done() else None
 
     def send_signal(self, sig: int) -> None:
         self._cli._send({"id": self._id, "signal": int(sig)})  # a no-op once the child has ended
