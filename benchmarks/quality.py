@@ -2,6 +2,11 @@
 
     python benchmarks/quality.py --recipe shipped --minutes 20
     python benchmarks/quality.py --recipe uniform_t --minutes 20 --category chair
+    python benchmarks/quality.py --recipe attention --steps 3430
+
+--steps N trains exactly N steps instead (its cosine over the steps, no time budget): rows from
+machines of different speed compare at equal steps, not at equal minutes. 3430 steps is what the
+`attention` row's 20 minutes gave on the machine of its first rows.
 
 The training file (--train-shapes shapes of the compositional generator, seed 0) and the validation
 split (--val-shapes shapes, seed 4242, never used for training) are generated once under
@@ -64,6 +69,10 @@ RECIPES = {
                           {"score_net": replace(CPU_MODEL, net="attention"), "stretch": 0.15}),
     "many_parts": ("shapes drawn with probability proportional to their part count (shipped: uniform)",
                    {"part_count_power": 1.0}),
+    "attention_many_parts": ("part attention, shapes drawn with probability proportional to their part count",
+                             {"score_net": replace(CPU_MODEL, net="attention"), "part_count_power": 1.0}),
+    "attention_small_sigma": ("part attention, every training time log-uniform in sigma (shipped: 70 %)",
+                              {"score_net": replace(CPU_MODEL, net="attention"), "log_std_frac": 1.0}),
     "ema_0.9995": ("EMA decay 0.9995 (shipped: 0.999)", {"optim": replace(OptimConfig(), ema_decay=0.9995)}),
     "lr_3e-4": ("learning rate 3e-4 (shipped: 1e-3)", {"optim": replace(OptimConfig(), lr=3e-4)}),
 }
@@ -78,9 +87,14 @@ def data(category: str, name: str, num: int, seed: int) -> Path:
 
 def train(args, train_file: Path) -> tuple[Path, Path]:
     what, overrides = RECIPES[args.recipe]
-    run = ROOT / f"{args.category}_{args.recipe}_{args.minutes:g}min"
-    cfg = TrainConfig(category=args.category, data=str(train_file), out=str(run), steps=10**6,
-                      time_budget_min=args.minutes, overwrite=True, **overrides)
+    if args.steps is None:
+        run = ROOT / f"{args.category}_{args.recipe}_{args.minutes:g}min"
+        budget = {"steps": 10**6, "time_budget_min": args.minutes}
+    else:
+        run = ROOT / f"{args.category}_{args.recipe}_{args.steps}steps"
+        budget = {"steps": args.steps, "time_budget_min": None}
+    cfg = TrainConfig(category=args.category, data=str(train_file), out=str(run), overwrite=True,
+                      **budget, **overrides)
     print(f"recipe {args.recipe}: {what}", flush=True)
     return run_training(cfg), run
 
@@ -133,12 +147,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recipe", default="shipped", choices=sorted(RECIPES))
     ap.add_argument("--minutes", type=float, default=20.0)
+    ap.add_argument("--steps", type=int, default=None, help="train exactly this many steps instead of --minutes")
     ap.add_argument("--category", default="chair", choices=("chair", "table", "lamp"))
     ap.add_argument("--train-shapes", type=int, default=6000)
     ap.add_argument("--val-shapes", type=int, default=48)
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--json", default=str(REPO_ROOT / "docs" / "results" / "quality.json"))
     args = ap.parse_args()
+    if args.steps is not None and args.steps < 1:
+        ap.error(f"--steps must be >= 1, got {args.steps}")
     train_file = data(args.category, "train", args.train_shapes, 0)
     val_file = data(args.category, "val", args.val_shapes, VAL_SEED)
     start = time.perf_counter()
@@ -146,7 +163,8 @@ def main() -> None:
     c = curve(run)
     optim = RECIPES[args.recipe][1].get("optim", OptimConfig())
     batch = optim.batch_size * optim.noise_levels  # denoising examples a step
-    row = {"recipe": args.recipe, "category": args.category, "minutes": args.minutes,
+    row = {"recipe": args.recipe, "category": args.category,
+           **({"minutes": args.minutes} if args.steps is None else {"fixed_steps": args.steps}),
            "train_shapes": args.train_shapes, "val_shapes": args.val_shapes, "samples": args.samples,
            "examples_per_s": round(c["steps"] * batch / max(c["seconds"], 1e-9), 1), **c,
            **score(args, checkpoint, val_file), "wall_minutes": round((time.perf_counter() - start) / 60, 1)}

@@ -207,7 +207,8 @@ def _tab(viewer, size: tuple[int, int]):
 
 def _shot(page, session, frame: int, path: Path) -> None:
     session.show_frame(frame)
-    page.get_by_text(f"update {frame} of", exact=False).first.wait_for(timeout=60_000)
+    # attached, not visible: the read-out may sit in a folder the tab has folded
+    page.get_by_text(f"update {frame} of", exact=False).first.wait_for(state="attached", timeout=60_000)
     time.sleep(1.0)  # let software WebGL draw a few frames
     page.screenshot(path=str(path))
 

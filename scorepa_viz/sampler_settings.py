@@ -83,8 +83,10 @@ SAMPLER_KNOBS: dict[str, Knob] = {
 PAPER_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.12}
 # r for the shipped checkpoints, picked on 24 generated validation shapes per category (not the
 # test split) from r in {0.08, 0.12, 0.16, 0.2, 0.26, 0.34, 0.45}, FPC N 250 + C_F 50, K = 4. The
-# attention table's: 0.2 over 0.26 for its PA per sample (84.6 / 83.5) and success (69 / 63 %).
-TUNED_SNR = {"chair": 0.26, "table": 0.2, "lamp": 0.2}
+# attention table's: 0.2 over 0.26 for its PA per sample (84.6 / 83.5) and success (69 / 63 %); the
+# attention chair of 2026-12-24's: 0.2 over 0.16 / 0.26 / 0.34 (PA per sample 72.1 against 61.8 /
+# 70.8 / 63.2, success 34 against 21 / 30 / 25 %).
+TUNED_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.2}
 
 
 @dataclass(frozen=True)
