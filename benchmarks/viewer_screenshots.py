@@ -89,6 +89,7 @@ def main(
             session.panels.gui_shape.value = shape  # loads the shape (its callback runs here)
             session.panels.gui_k.value = samples
             session.panels.gui_seed.value = seed
+            session.panels.gui_autoplay.value = False  # else the player's playback overrides the frames shown below
             _close_notifications(page)
 
             start = time.perf_counter()
@@ -206,10 +207,10 @@ def _tab(viewer, size: tuple[int, int]):
 
 
 def _shot(page, session, frame: int, path: Path) -> None:
-    session.show_frame(frame)
-    # attached, not visible: the read-out may sit in a folder the tab has folded
-    page.get_by_text(f"update {frame} of", exact=False).first.wait_for(state="attached", timeout=60_000)
-    time.sleep(1.0)  # let software WebGL draw a few frames
+    session.show_frame(frame)  # returns once the frame's poses are sent (the read-out may sit in a folded folder)
+    if session.frame != frame:
+        raise SystemExit(f"the viewer did not show frame {frame} (it shows {session.frame})")
+    time.sleep(2.0)  # let software WebGL draw a few frames
     page.screenshot(path=str(path))
 
 
