@@ -51,6 +51,8 @@ from scorepa_viz.train import CPU_MODEL, OptimConfig, TrainConfig, run_training
 ROOT = REPO_ROOT / "runs" / "quality"
 VAL_SEED = 4242
 
+ATTENTION_NET = replace(CPU_MODEL, net="attention")  # the part-attention net at the CPU sizes
+
 # name -> (what it changes, TrainConfig overrides)
 RECIPES = {
     "shipped": ("the shipped recipe", {}),
@@ -60,19 +62,19 @@ RECIPES = {
                    {"score_net": replace(CPU_MODEL, encoder_points=256)}),
     "wide_net": ("feature width 192 (shipped: 128)", {"score_net": replace(CPU_MODEL, feat_len=192)}),
     "attention": ("part attention: 4 self-attention blocks over part tokens with a relative-translation bias "
-                  "(shipped: the paper's 3 EdgeConv layers)", {"score_net": replace(CPU_MODEL, net="attention")}),
+                  "(shipped: the paper's 3 EdgeConv layers)", {"score_net": ATTENTION_NET}),
     "attention_no_rel": ("part attention without the relative-translation bias",
-                         {"score_net": replace(CPU_MODEL, net="attention", relative_bias=False)}),
+                         {"score_net": replace(ATTENTION_NET, relative_bias=False)}),
     "stretch_0.15": ("each training shape stretched per axis by up to 15 % (labels kept true; shipped: none)",
                      {"stretch": 0.15}),
     "attention_stretch": ("part attention, and each training shape stretched per axis by up to 15 %",
-                          {"score_net": replace(CPU_MODEL, net="attention"), "stretch": 0.15}),
+                          {"score_net": ATTENTION_NET, "stretch": 0.15}),
     "many_parts": ("shapes drawn with probability proportional to their part count (shipped: uniform)",
                    {"part_count_power": 1.0}),
     "attention_many_parts": ("part attention, shapes drawn with probability proportional to their part count",
-                             {"score_net": replace(CPU_MODEL, net="attention"), "part_count_power": 1.0}),
+                             {"score_net": ATTENTION_NET, "part_count_power": 1.0}),
     "attention_small_sigma": ("part attention, every training time log-uniform in sigma (shipped: 70 %)",
-                              {"score_net": replace(CPU_MODEL, net="attention"), "log_std_frac": 1.0}),
+                              {"score_net": ATTENTION_NET, "log_std_frac": 1.0}),
     "ema_0.9995": ("EMA decay 0.9995 (shipped: 0.999)", {"optim": replace(OptimConfig(), ema_decay=0.9995)}),
     "lr_3e-4": ("learning rate 3e-4 (shipped: 1e-3)", {"optim": replace(OptimConfig(), lr=3e-4)}),
 }
