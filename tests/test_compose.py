@@ -3,11 +3,14 @@ can hold any option out. The families of splits v1-v3 still generate exactly as 
 
 from __future__ import annotations
 
+import h5py
 import numpy as np
 import pytest
 
 from scorepa_viz.cli import main
+from scorepa_viz.data import generate
 from scorepa_viz.data.generate import generate_record
+from scorepa_viz.data.granularity import COARSE_P, merge_parts
 from scorepa_viz.data.h5format import ShapeFile
 from scorepa_viz.data.synthetic import CATEGORIES, GRAMMARS, compose_raw_shape, grammar_tags
 from scorepa_viz.data.synthetic.compose import Plan
@@ -88,6 +91,47 @@ def test_the_families_generator_still_makes_the_committed_v3_test_split(category
         assert np.allclose(made.part_poses, kept.part_poses, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_merge_v4_still_makes_the_committed_v4_test_split(category):
+    committed = ShapeFile(paths.test_split(category, "v4"), category=category, load_meshes=False)
+    for i in range(3):
+        made = generate_record(category, paths.TEST_SPLIT_SEED, i, merge="v4")
+        assert made.shape_id == committed[i].shape_id
+        assert np.array_equal(made.part_pcs, committed[i].part_pcs)
+
+
+def _counts(category, merge, num=60):
+    """(part count drawn, generated, after merging) of the first `num` shapes of the test seed, unprocessed."""
+    out = []
+    for i in range(num):
+        shape, _, merge_seed = generate.shape_seed(paths.TEST_SPLIT_SEED, i).spawn(3)
+        raw, drawn = generate.even_part_counts(category, np.random.default_rng(shape), (), ())
+        made = merge_parts(raw, np.random.default_rng(merge_seed), target=drawn) if merge == "to-count" else \
+            merge_parts(raw, np.random.default_rng(merge_seed), 1.0 if len(raw.parts) > drawn else COARSE_P)
+        out.append((drawn, len(raw.parts), len(made.parts)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_merging_to_the_drawn_count_only_moves_towards_it_and_lands_near_it(category):
+    counts = _counts(category, "to-count")
+    drawn, before, after = counts.T
+    assert (after <= before).all() and (after >= 2).all()
+    assert (after[before <= drawn] == before[before <= drawn]).all()  # at or below its count: left whole
+    cut = before > drawn
+    assert cut.sum() >= 10
+    # A merge is taken only when it brings the count nearer: it may step past the count, never away from it.
+    assert (np.abs(after - drawn)[cut] <= np.abs(before - drawn)[cut]).all()
+    assert np.median(np.abs(after - drawn)[cut]) <= 1
+
+
+def test_merging_to_the_count_balances_coarse_and_fine_chairs_where_v4_did_not():
+    coarse = {m: (_counts("chair", m)[:, 2] <= 7).mean() for m in ("to-count", "v4")}
+    fine = {m: (_counts("chair", m)[:, 2] >= 14).mean() for m in ("to-count", "v4")}
+    assert coarse["v4"] > 2 * fine["v4"]  # the overshoot this fixes
+    assert abs(coarse["to-count"] - fine["to-count"]) < 0.15  # 2-7 and 14-20: 6 and 7 of the 19 counts
+
+
 def test_data_generate_holds_out_and_requires_grammar_options(tmp_path, capsys):
     out = tmp_path / "held.h5"
     assert main(["data", "generate", "--category", "lamp", "--num", "3", "--hold-out", "stem=straight",
@@ -101,3 +145,14 @@ def test_data_generate_holds_out_and_requires_grammar_options(tmp_path, capsys):
                  "--out", str(tmp_path / "y.h5")]) == 2
     assert "--generator families" in capsys.readouterr().err
     assert not (tmp_path / "x.h5").exists() and not (tmp_path / "y.h5").exists()
+
+
+def test_data_generate_records_its_merge_and_refuses_it_for_the_families(tmp_path, capsys):
+    out = tmp_path / "v4.h5"
+    assert main(["data", "generate", "--category", "chair", "--num", "2", "--merge", "v4", "--out", str(out)]) == 0
+    with h5py.File(out) as f:
+        assert f.attrs["merge"] == "v4"
+    assert main(["data", "generate", "--category", "chair", "--num", "2", "--generator", "families",
+                 "--merge", "v4", "--out", str(tmp_path / "f.h5")]) == 2
+    assert "--merge" in capsys.readouterr().err
+    assert not (tmp_path / "f.h5").exists()

@@ -21,31 +21,42 @@ def shape_seed(seed: int, index: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, index])
 
 
+MERGES = ("to-count", "v4")  # how the grammar cuts a shape down to its drawn part count (generate_record)
+
+
 def generate_record(category: str, seed: int, index: int, coarse_p: float = COARSE_P,
                     family: str | None = None, exclude_families: Iterable[str] = (), generator: str = "grammar",
-                    held_out: Iterable[str] = (), required: Iterable[str] = ()) -> ShapeRecord:
+                    held_out: Iterable[str] = (), required: Iterable[str] = (), merge: str = "to-count") -> ShapeRecord:
     """Shape `index` of the split seeded `seed`, processed into the dataset conventions.
 
     coarse_p: chance that its touching parts are merged into compound parts (data.granularity).
     generator: "grammar" (the compositional generator) or "families" (the templates of splits v1-v3).
     held_out, required: the grammar's "slot=option" tags never drawn, and always drawn.
+    merge (grammar): "to-count" merges a shape above its drawn part count until it is at or below
+    it, the rest not at all; "v4" (test splits v4) fires every rule on a shape above its count and
+    merges the rest with chance coarse_p, which overshoots, so coarse shapes outnumber fine ones.
     family: only this family (None: any); exclude_families: families never drawn (held-out
     families), the rest keep their weights. Both for the families generator only.
     """
     gen_seed, proc_seed, merge_seed = shape_seed(seed, index).spawn(3)
     rng = np.random.default_rng(gen_seed)
+    target = None  # the part count to merge down to (merge "to-count")
     if generator == "families":
         raw = generate_raw_shape(category, rng, family, exclude=exclude_families)
     elif generator == "grammar":
         if family is not None or tuple(exclude_families):
             raise ValueError("families are the families generator's: pass generator='families', "
                              "or hold out grammar options instead")
-        raw, target = even_part_counts(category, rng, tuple(held_out), tuple(required))
-        if len(raw.parts) > target:  # above its drawn count: take the coarse cut
+        if merge not in MERGES:
+            raise ValueError(f"unknown merge {merge!r}; choose one of {', '.join(MERGES)}")
+        raw, drawn = even_part_counts(category, rng, tuple(held_out), tuple(required))
+        if merge == "to-count":
+            target = drawn
+        elif len(raw.parts) > drawn:  # v4: above its drawn count, every rule may fire
             coarse_p = 1.0
     else:
         raise ValueError(f"unknown generator {generator!r}; choose one of {', '.join(GENERATORS)}")
-    raw = merge_parts(raw, np.random.default_rng(merge_seed), coarse_p)
+    raw = merge_parts(raw, np.random.default_rng(merge_seed), coarse_p, target=target)
     return process_raw_shape(raw, shape_id=f"{category}_{seed}_{index:05d}",
                              seed=int(proc_seed.generate_state(1)[0]))
 
@@ -74,11 +85,11 @@ def even_part_counts(category: str, rng: np.random.Generator, held_out: tuple[st
 
 def generate_records(category: str, num: int, seed: int, start: int = 0, coarse_p: float = COARSE_P,
                      exclude_families: Iterable[str] = (), generator: str = "grammar", held_out: Iterable[str] = (),
-                     required: Iterable[str] = ()) -> Iterator[ShapeRecord]:
+                     required: Iterable[str] = (), merge: str = "to-count") -> Iterator[ShapeRecord]:
     """Shapes start .. start + num - 1 of the split seeded `seed` (see generate_record for the options)."""
     for i in range(start, start + num):
         yield generate_record(category, seed, i, coarse_p, exclude_families=exclude_families, generator=generator,
-                              held_out=held_out, required=required)
+                              held_out=held_out, required=required, merge=merge)
 
 
 def usable_workers(workers: int, num: int) -> int:
@@ -111,14 +122,14 @@ def _worker_init() -> None:
 
 def generate_parallel(category: str, num: int, seed: int, workers: int = 1,
                       exclude_families: Iterable[str] = (), generator: str = "grammar", held_out: Iterable[str] = (),
-                      required: Iterable[str] = ()) -> Iterator[ShapeRecord]:
+                      required: Iterable[str] = (), merge: str = "to-count") -> Iterator[ShapeRecord]:
     """Shapes 0 .. num - 1 of the split seeded `seed`, in order, from up to `usable_workers` processes.
 
     The same shapes as `generate_records`, whatever the number of workers (each depends on (seed, i) only).
     """
     workers = usable_workers(workers, num)
     options = dict(exclude_families=tuple(exclude_families), generator=generator, held_out=tuple(held_out),
-                   required=tuple(required))
+                   required=tuple(required), merge=merge)
     if workers == 1:
         yield from generate_records(category, num, seed, **options)
         return

@@ -133,14 +133,23 @@ def rigid_copy(a: trimesh.Trimesh, b: trimesh.Trimesh, axis: int) -> np.ndarray 
 
 
 def merge_parts(raw: RawShape, rng: np.random.Generator, coarse_p: float = COARSE_P,
-                rule_p: float = RULE_P) -> RawShape:
+                rule_p: float = RULE_P, target: int | None = None) -> RawShape:
     """With probability coarse_p, merge touching parts of `raw` into compound parts (module docstring).
 
+    target: merge towards this part count instead (coarse_p and rule_p unused). The rules are tried
+    in a random order; one is applied only when it brings the count nearer the target, and merging
+    stops once the count is at or below it. Without a target every applicable rule fires with
+    chance rule_p, which cuts a shape far below any count it was drawn for.
     Deterministic given rng. Returns `raw` itself when nothing is merged.
     """
     if not 0 <= coarse_p <= 1 or not 0 <= rule_p <= 1:
         raise ValueError(f"coarse_p and rule_p must be in [0, 1], got {coarse_p}, {rule_p}")
-    if rng.random() >= coarse_p:
+    if target is not None:
+        if target < MIN_MERGED_PARTS:
+            raise ValueError(f"target must be >= {MIN_MERGED_PARTS}, got {target}")
+        if len(raw.parts) <= target:
+            return raw
+    elif rng.random() >= coarse_p:
         return raw
     parts = list(raw.parts)
     taken = [False] * len(parts)
@@ -159,7 +168,11 @@ def merge_parts(raw: RawShape, rng: np.random.Generator, coarse_p: float = COARS
     rules = list(RULES.get(raw.category, ()))
     for r in rng.permutation(len(rules)):
         rule = rules[int(r)]
-        if rng.random() >= rule_p:
+        singles = sum(not t for t in taken)
+        now = singles + len(merged)  # the part count so far
+        if target is not None and now <= target:
+            break
+        if target is None and rng.random() >= rule_p:
             continue
         members = [i for i, p in enumerate(parts) if not taken[i] and p.label in rule.labels]
         if rule.split is not None:  # a part on the mirror plane belongs to neither side
@@ -175,10 +188,15 @@ def merge_parts(raw: RawShape, rng: np.random.Generator, coarse_p: float = COARS
             groups = [[i for i in members if centre(i)[rule.split] < 0], [i for i in members if centre(i)[rule.split] > 0]]
             if len(groups[0]) != len(groups[1]):
                 continue
-        if any(len(g) < 2 or not _connected([points(i) for i in g]) for g in groups):
-            continue
-        left = sum(not t for t in taken) - sum(len(g) - 1 for g in groups)
-        if left < MIN_MERGED_PARTS:
+        cut = sum(len(g) - 1 for g in groups)
+        if target is None:  # as splits v1-v4 were merged (rng draws included; `singles` omits compounds)
+            if any(len(g) < 2 or not _connected([points(i) for i in g]) for g in groups):
+                continue
+            if singles - cut < MIN_MERGED_PARTS:
+                continue
+        elif (any(len(g) < 2 for g in groups) or now - cut < MIN_MERGED_PARTS
+              or abs(now - cut - target) >= abs(now - target)
+              or not all(_connected([points(i) for i in g]) for g in groups)):
             continue
         for g in groups:
             for i in g:
