@@ -10,7 +10,6 @@ import pytest
 from scorepa_viz.cli import main
 from scorepa_viz.data import generate
 from scorepa_viz.data.generate import generate_record
-from scorepa_viz.data.granularity import COARSE_P, merge_parts
 from scorepa_viz.data.h5format import ShapeFile
 from scorepa_viz.data.synthetic import CATEGORIES, GRAMMARS, compose_raw_shape, grammar_tags
 from scorepa_viz.data.synthetic.compose import Plan
@@ -101,15 +100,7 @@ def test_merge_v4_still_makes_the_committed_v4_test_split(category):
 
 
 def _counts(category, merge, num=60):
-    """(part count drawn, generated, after merging) of the first `num` shapes of the test seed, unprocessed."""
-    out = []
-    for i in range(num):
-        shape, _, merge_seed = generate.shape_seed(paths.TEST_SPLIT_SEED, i).spawn(3)
-        raw, drawn = generate.even_part_counts(category, np.random.default_rng(shape), (), ())
-        made = merge_parts(raw, np.random.default_rng(merge_seed), target=drawn) if merge == "to-count" else \
-            merge_parts(raw, np.random.default_rng(merge_seed), 1.0 if len(raw.parts) > drawn else COARSE_P)
-        out.append((drawn, len(raw.parts), len(made.parts)))
-    return np.array(out)
+    return generate.grammar_part_counts(category, num, paths.TEST_SPLIT_SEED, merge)
 
 
 @pytest.mark.parametrize("category", CATEGORIES)

@@ -40,25 +40,47 @@ def generate_record(category: str, seed: int, index: int, coarse_p: float = COAR
     """
     gen_seed, proc_seed, merge_seed = shape_seed(seed, index).spawn(3)
     rng = np.random.default_rng(gen_seed)
-    target = None  # the part count to merge down to (merge "to-count")
     if generator == "families":
-        raw = generate_raw_shape(category, rng, family, exclude=exclude_families)
+        raw = merge_parts(generate_raw_shape(category, rng, family, exclude=exclude_families),
+                          np.random.default_rng(merge_seed), coarse_p)
     elif generator == "grammar":
         if family is not None or tuple(exclude_families):
             raise ValueError("families are the families generator's: pass generator='families', "
                              "or hold out grammar options instead")
-        if merge not in MERGES:
-            raise ValueError(f"unknown merge {merge!r}; choose one of {', '.join(MERGES)}")
-        raw, drawn = even_part_counts(category, rng, tuple(held_out), tuple(required))
-        if merge == "to-count":
-            target = drawn
-        elif len(raw.parts) > drawn:  # v4: above its drawn count, every rule may fire
-            coarse_p = 1.0
+        _, _, raw = grammar_shape(category, rng, np.random.default_rng(merge_seed), tuple(held_out), tuple(required),
+                                  merge, coarse_p)
     else:
         raise ValueError(f"unknown generator {generator!r}; choose one of {', '.join(GENERATORS)}")
-    raw = merge_parts(raw, np.random.default_rng(merge_seed), coarse_p, target=target)
     return process_raw_shape(raw, shape_id=f"{category}_{seed}_{index:05d}",
                              seed=int(proc_seed.generate_state(1)[0]))
+
+
+def grammar_shape(category: str, rng: np.random.Generator, merge_rng: np.random.Generator,
+                  held_out: tuple[str, ...] = (), required: tuple[str, ...] = (), merge: str = "to-count",
+                  coarse_p: float = COARSE_P):
+    """(part count drawn, parts generated, the merged RawShape): a grammar shape before processing."""
+    if merge not in MERGES:
+        raise ValueError(f"unknown merge {merge!r}; choose one of {', '.join(MERGES)}")
+    raw, drawn = even_part_counts(category, rng, held_out, required)
+    if merge == "to-count":
+        return drawn, len(raw.parts), merge_parts(raw, merge_rng, target=drawn)
+    if len(raw.parts) > drawn:  # v4: above its drawn count, every rule may fire
+        coarse_p = 1.0
+    return drawn, len(raw.parts), merge_parts(raw, merge_rng, coarse_p)
+
+
+def grammar_part_counts(category: str, num: int, seed: int, merge: str = "to-count") -> np.ndarray:
+    """(num, 3) int: part count drawn, generated and merged, of grammar shapes 0 .. num - 1 of split `seed`.
+
+    The counts a split of `data generate` will have, without the cost of processing the shapes.
+    """
+    rows = []
+    for i in range(num):
+        gen_seed, _, merge_seed = shape_seed(seed, i).spawn(3)
+        drawn, made, raw = grammar_shape(category, np.random.default_rng(gen_seed), np.random.default_rng(merge_seed),
+                                         merge=merge)
+        rows.append((drawn, made, len(raw.parts)))
+    return np.array(rows, dtype=int)
 
 
 EVEN_TRIES = 8  # compositional shapes drawn per record, the one nearest its drawn part count kept
