@@ -111,6 +111,7 @@ def main(
             _shot(page, session, last, out / "viewer_final.png")
             page.get_by_text("QDS =", exact=False).first.scroll_into_view_if_needed()
             time.sleep(1.0)
+            _close_notifications(page, wait_s=0)
             page.screenshot(path=str(out / "viewer_metrics.png"))
             print(f"saved viewer_early.png (update {round(early * last)} of {last}), viewer_final.png, "
                   f"viewer_metrics.png to {out}")
@@ -145,8 +146,9 @@ def take_gallery(out: Path, max_fps: float, timeout_s: float, size: tuple[int, i
                     session.show_frame(session.frames - 1)
                     session.stage.frame_camera(force=True)
                     page.get_by_text("done —", exact=False).first.wait_for(timeout=60_000)
-                    _close_notifications(page)
                     time.sleep(2.0)  # software WebGL: let it draw the moved camera and the labels
+                    _close_notifications(page, wait_s=0)
+                    time.sleep(0.5)
                     page.screenshot(path=str(out / name))
                     worst = screen_overlap(session)
                     print(f"{name}: {category} shape {shape} ({session.shape.record.shape_id}, "
@@ -171,6 +173,7 @@ def take_lecture(out: Path, category: str, present: bool, size: tuple[int, int] 
             page.get_by_role("button", name="Sample").click()
             for at in LECTURE_S:
                 time.sleep(max(0.0, start + at - time.perf_counter()))
+                _close_notifications(page, wait_s=0)
                 page.screenshot(path=str(out / f"{stem}_{at}s.png"))
                 caption = session.stage._caption.text if session.stage._caption is not None else ""
                 readout = session.panels.gui_readout.content.split("\n")[0]
@@ -211,16 +214,20 @@ def _shot(page, session, frame: int, path: Path) -> None:
     if session.frame != frame:
         raise SystemExit(f"the viewer did not show frame {frame} (it shows {session.frame})")
     time.sleep(2.0)  # let software WebGL draw a few frames
+    _close_notifications(page, wait_s=0)
+    time.sleep(0.5)
     page.screenshot(path=str(path))
 
 
-def _close_notifications(page) -> None:
-    """Dismiss the "software WebGL" toast so it does not cover the scene."""
+def _close_notifications(page, wait_s: float = 5.0) -> None:
+    """Dismiss the "software WebGL" toast so it does not cover the scene (it can come at any time:
+    called again just before each screenshot, without the wait)."""
     buttons = page.locator(".mantine-Notification-closeButton")
-    try:
-        buttons.first.wait_for(timeout=5000)
-    except Exception:  # no toast (e.g. a real GPU)
-        return
+    if wait_s > 0:
+        try:
+            buttons.first.wait_for(timeout=wait_s * 1000)
+        except Exception:  # no toast (e.g. a real GPU)
+            return
     for button in buttons.all():
         try:
             button.click(timeout=2000)
