@@ -6,8 +6,9 @@ For each held-out tag (e.g. support=pedestal), in runs/generalisation/<category>
    (`data generate --hold-out TAG`, --train-shapes shapes, both cores);
 2. generate two test splits from the test seed: "seen" (the same hold-out, the option never
    appears) and "held-out" (`--require TAG`: every shape has it), --test-shapes shapes each;
-3. train the shipped recipe for a fixed wall-time budget (--minutes), resumable: a second run of
-   this command goes on from the saved state instead of starting again;
+3. train the shipped checkpoints' recipe (the part-attention net, `--net edgeconv` for the paper's)
+   for a fixed wall-time budget (--minutes), resumable: a second run of this command goes on from
+   the saved state instead of starting again;
 4. evaluate both test splits (FPC N 250 + C_F 50, K --samples, our protocol) and print one row:
    seen and held-out best-of-K PA, their ratio (the target is >= 0.75), and the share of samples
    with every part placed. The rows are appended to --json.
@@ -24,13 +25,14 @@ import argparse
 import json
 import re
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from scorepa_viz.configs import Source
 from scorepa_viz.data.commands import GenerateConfig, generate_file
 from scorepa_viz.evaluate import EvalConfig, run_evaluation
 from scorepa_viz.paths import REPO_ROOT, TEST_SPLIT_SEED
-from scorepa_viz.train import TrainConfig, run_training, train
+from scorepa_viz.train import CPU_MODEL, TrainConfig, run_training, train
 
 ROOT = REPO_ROOT / "runs" / "generalisation"
 
@@ -57,13 +59,14 @@ def one(args, tag: str) -> dict:
                  name="test")
     run = folder / "run"
     cfg = TrainConfig(category=args.category, data=str(train_file), out=str(run), steps=10**6,
-                      time_budget_min=args.minutes, resume=(run / "last.pt").exists())
+                      time_budget_min=args.minutes, resume=(run / "last.pt").exists(), threads=2,
+                      score_net=replace(CPU_MODEL, net=args.net))
     start = time.perf_counter()
     checkpoint = run_training(cfg) if not cfg.resume else train(cfg)
     minutes = (time.perf_counter() - start) / 60
     a = evaluate(args.category, checkpoint, seen, args.samples, folder / "seen.json")
     b = evaluate(args.category, checkpoint, held, args.samples, folder / "held_out.json")
-    row = {"category": args.category, "held_out": tag, "minutes": round(minutes, 1),
+    row = {"category": args.category, "held_out": tag, "net": args.net, "minutes": round(minutes, 1),
            "train_shapes": args.train_shapes, "test_shapes": args.test_shapes, "samples": args.samples,
            "seen_pa": a["pa"], "held_out_pa": b["pa"], "ratio": round(b["pa"] / max(a["pa"], 1e-9), 3),
            "seen_success": a.get("success"), "held_out_success": b.get("success"),
@@ -78,6 +81,7 @@ def main() -> None:
     ap.add_argument("--category", default="chair", choices=("chair", "table", "lamp"))
     ap.add_argument("--hold-out", nargs="+", required=True, help="grammar tags, one run each (e.g. support=pedestal)")
     ap.add_argument("--minutes", type=float, default=20.0, help="training wall time per held-out tag")
+    ap.add_argument("--net", default="attention", choices=("attention", "edgeconv"), help="the score net trained")
     ap.add_argument("--train-shapes", type=int, default=3000)
     ap.add_argument("--test-shapes", type=int, default=48)
     ap.add_argument("--samples", type=int, default=4)
