@@ -117,8 +117,9 @@ def test_merging_to_the_drawn_count_only_moves_towards_it_and_lands_near_it(cate
 
 
 def test_merging_to_the_count_balances_coarse_and_fine_chairs_where_v4_did_not():
-    coarse = {m: (_counts("chair", m)[:, 2] <= 7).mean() for m in ("to-count", "v4")}
-    fine = {m: (_counts("chair", m)[:, 2] >= 14).mean() for m in ("to-count", "v4")}
+    made = {m: _counts("chair", m)[:, 2] for m in ("to-count", "v4")}
+    coarse = {m: (n <= 7).mean() for m, n in made.items()}
+    fine = {m: (n >= 14).mean() for m, n in made.items()}
     assert coarse["v4"] > 2 * fine["v4"]  # the overshoot this fixes
     assert abs(coarse["to-count"] - fine["to-count"]) < 0.15  # 2-7 and 14-20: 6 and 7 of the 19 counts
 

@@ -44,7 +44,7 @@ class GenerateConfig:
     generator: Literal["grammar", "families"] = "grammar"  # grammar: slots combined freely (split v4 on); families: the templates of splits v1-v3.
     hold_out: tuple[str, ...] = ()  # grammar options never drawn, e.g. support=pedestal back=ladder (a leave-one-out check's training set).
     require: tuple[str, ...] = ()  # grammar options every shape has (that check's test set).
-    merge: Literal["to-count", "v4"] = "to-count"  # grammar: to-count merges a shape down to its drawn part count (2-20, even); v4 overshoots it, as test splits v4 were made.
+    merge: Literal["to-count", "v4"] = "to-count"  # grammar: to-count merges a shape down to its drawn part count (uniform on 2-20); v4 overshoots it, as test splits v4 were made.
     exclude_families: tuple[str, ...] = ()  # families generator: leave these families out (e.g. shell folding).
     only_families: tuple[str, ...] = ()  # families generator: only these families.
 

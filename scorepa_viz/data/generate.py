@@ -33,8 +33,9 @@ def generate_record(category: str, seed: int, index: int, coarse_p: float = COAR
     generator: "grammar" (the compositional generator) or "families" (the templates of splits v1-v3).
     held_out, required: the grammar's "slot=option" tags never drawn, and always drawn.
     merge (grammar): "to-count" merges a shape above its drawn part count until it is at or below
-    it, the rest not at all; "v4" (test splits v4) fires every rule on a shape above its count and
-    merges the rest with chance coarse_p, which overshoots, so coarse shapes outnumber fine ones.
+    it, the rest not at all; "v4" (test splits v4) always merges a shape above its count (each
+    applicable rule with chance RULE_P) and the rest with chance coarse_p, which overshoots, so
+    coarse shapes outnumber fine ones.
     family: only this family (None: any); exclude_families: families never drawn (held-out
     families), the rest keep their weights. Both for the families generator only.
     """
