@@ -130,12 +130,20 @@ def main(argv: list[str]) -> int:
         flush_stdout_or_drop()  # where a reader that left would print "Exception ignored ... BrokenPipeError"
         raise
     except KeyboardInterrupt as e:  # Ctrl-C, SIGINT or SIGTERM (signals.interruptible): 130 or 143
+        # Its traceback holds the interrupted command's frames (the model, tensors, open files): kept
+        # until os._exit, so that none is torn down half-way beside torch's or scipy's worker threads.
+        # The clean-up (`finally`, context managers) has already run on the way here.
+        _INTERRUPTED.append(e)
         print(f"scorepa-viz: {describe_interrupt(e)}", file=sys.stderr)
         return exit_status(e)
     return 0
 
 
+_INTERRUPTED: list[BaseException] = []  # see main's KeyboardInterrupt branch
+
+
 def entrypoint() -> None:
+    faulthandler.enable()  # a crash says where, in one traceback on stderr, instead of a bare -11
     with interruptible():  # SIGTERM cleans up like Ctrl-C: temporary files go, outputs stay whole
         status = main(sys.argv[1:])
     # From here on a signal leaves at once with one line (the work is done or cleaned up). Without
@@ -148,7 +156,6 @@ def entrypoint() -> None:
         # unregistration, torch's, logging's) and the interpreter's teardown would run beside worker
         # threads that may still be inside a task (torch's pool, a KD-tree query), and that crashed
         # once (SIGSEGV after the message, in a full test run).
-        faulthandler.enable()
         run_own_exit_handlers()
     else:
         atexit._run_exitfuncs()  # what a normal exit runs, then no teardown: nothing is left to tear down

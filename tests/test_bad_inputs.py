@@ -487,6 +487,38 @@ def test_an_interrupted_training_keeps_a_whole_log_and_a_loadable_state(ran):
     assert steps == list(range(1, len(steps) + 1)) and state["step"] in (steps[-1], steps[-1] - 1)
 
 
+# -- an interrupted command's objects, in process ---------------------------------------------------------
+def test_an_interrupted_command_is_not_torn_down_before_the_exit(monkeypatch, capsys):
+    # The objects of the interrupted command (a model, tensors, an open file) stay alive to os._exit:
+    # freeing them beside torch's worker threads crashed an interrupted eval once (SIGSEGV, rc -11).
+    # Its `finally` clean-up still runs, on the way out.
+    import gc
+    import weakref
+
+    from scorepa_viz import cli
+    from scorepa_viz.evaluate import EvalConfig
+
+    class Held:
+        pass
+
+    seen: dict = {}
+
+    def interrupted_command(config):
+        held = Held()
+        seen["ref"] = weakref.ref(held)
+        try:
+            raise KeyboardInterrupt
+        finally:
+            seen["cleaned"] = True
+
+    monkeypatch.setitem(cli.COMMANDS, EvalConfig, interrupted_command)
+    monkeypatch.setattr(cli, "_INTERRUPTED", [])
+    assert cli.main(["eval", "--category", "chair"]) == 130
+    gc.collect()
+    assert seen["cleaned"] and seen["ref"]() is not None
+    assert capsys.readouterr().err.strip() == "scorepa-viz: interrupted (SIGINT)"
+
+
 # -- the atomic-write helper, in process ------------------------------------------------------------------
 def test_a_finished_write_replaces_the_target_and_leaves_no_temporary(tmp_path):
     target = tmp_path / "out.json"
