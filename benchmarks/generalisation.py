@@ -5,7 +5,8 @@ For each held-out tag (e.g. support=pedestal), in runs/generalisation/<category>
 1. generate a training split of the compositional generator that never draws the tag
    (`data generate --hold-out TAG`, --train-shapes shapes, both cores);
 2. generate two test splits from the test seed: "seen" (the same hold-out, the option never
-   appears) and "held-out" (`--require TAG`: every shape has it), --test-shapes shapes each;
+   appears) and "held-out" (`--require TAG`: every shape has it), --test-shapes shapes each.
+   All three are merged `--merge to-count`, as the first rows were, so that rows stay comparable;
 3. train the shipped checkpoints' recipe (the part-attention net, `--net edgeconv` for the paper's)
    for a fixed wall-time budget (--minutes), resumable: a second run of this command goes on from
    the saved state instead of starting again;
@@ -40,7 +41,7 @@ ROOT = REPO_ROOT / "runs" / "generalisation"
 def split(category: str, out: Path, num: int, seed: int, hold_out=(), require=(), name="train") -> Path:
     if not out.exists():
         generate_file(GenerateConfig(category=category, out=out, split=name, num=num, seed=seed, workers=2,
-                                     hold_out=tuple(hold_out), require=tuple(require)))
+                                     hold_out=tuple(hold_out), require=tuple(require), merge="to-count"))
     return out
 
 

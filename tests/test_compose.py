@@ -148,3 +148,15 @@ def test_data_generate_records_its_merge_and_refuses_it_for_the_families(tmp_pat
                  "--merge", "v4", "--out", str(tmp_path / "f.h5")]) == 2
     assert "--merge" in capsys.readouterr().err
     assert not (tmp_path / "f.h5").exists()
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_two_way_merges_as_to_count_and_cuts_the_shapes_below_their_count(category):
+    two, one = _counts(category, "two-way"), _counts(category, "to-count")
+    drawn, before, after = two.T
+    assert np.array_equal(two[before >= drawn], one[before >= drawn])  # above the count: the same merge
+    below = before < drawn
+    assert (after[below] >= before[below]).all() and (after[below] <= drawn[below]).all()
+    if category != "chair":  # few chairs come out below their count; tables and lamps do
+        assert (after[below] > before[below]).sum() >= 5
+        assert (two[:, 2] >= 15).sum() > (one[:, 2] >= 15).sum()  # the fine end fills

@@ -115,3 +115,85 @@ def test_processed_merged_shapes_follow_the_dgl_conventions(category):
                 if keys[i] == keys[j]:
                     assert rec.geo_part_ids[i] == rec.geo_part_ids[j]
                     assert np.array_equal(rec.part_pcs[i], rec.part_pcs[j])
+
+
+# --------------------------------------------------------------------------- splitting
+
+from scorepa_viz.data.granularity import CUTS, cut_template, split_parts  # noqa: E402
+from scorepa_viz.data.synthetic import compose_raw_shape  # noqa: E402
+from scorepa_viz.data.synthetic.common import _rounded_box  # noqa: E402
+from scorepa_viz.data.synthetic.primitives import _box, _cylinder  # noqa: E402
+
+CUT_LABELS = {c.into for cuts in CUTS.values() for c in cuts}
+
+
+@pytest.mark.parametrize("mesh,axis,pieces,shapes", [
+    (_box(1.2, 0.03, 0.8), 2, 4, 1),  # a top into four equal boards: one board shape
+    (_rounded_box(np.array([1.2, 0.04, 0.8]), 0.015), 2, 4, 2),  # rounded ends: end boards (a half turn apart) and middles
+    (_cylinder(0.015, 1.2, 12), 1, 3, 1),  # a pole in three sections
+])
+def test_cutting_a_convex_part_fills_it_with_closed_pieces_that_meet_face_to_face(mesh, axis, pieces, shapes):
+    cut = cut_template(mesh, axis, pieces)
+    assert len(cut) == pieces and len({k for k, _, _ in cut}) == shapes
+    placed = [trimesh.Trimesh(trimesh.transform_points(m.vertices, t), m.faces) for _, m, t in cut]
+    assert all(p.is_watertight and p.volume > 0 for p in placed)
+    assert sum(p.volume for p in placed) == pytest.approx(mesh.volume, rel=1e-9)
+    bounds = sorted((p.bounds[:, axis] for p in placed), key=lambda b: b[0])
+    for (_, hi), (lo, _) in zip(bounds[:-1], bounds[1:]):
+        assert hi == pytest.approx(lo, abs=1e-9)  # neighbours share their cut face
+    assert bounds[0][0] == pytest.approx(mesh.bounds[0, axis]) and bounds[-1][1] == pytest.approx(mesh.bounds[1, axis])
+    # Pieces of one shape index are that shape moved: their placed surfaces match exactly.
+    for k, m, t in cut:
+        assert cKDTree(trimesh.transform_points(m.vertices, t)).query(
+            np.vstack([p.vertices for p in placed]))[0].min() < 1e-9
+
+
+def _split(category, seed, target=20):
+    raw = compose_raw_shape(category, np.random.default_rng(seed))
+    return raw, split_parts(raw, np.random.default_rng(seed), target)
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_splitting_raises_the_count_towards_the_target_and_keeps_the_volume(category):
+    grew = 0
+    for seed in range(16):
+        raw, out = _split(category, seed)
+        assert len(raw.parts) <= len(out.parts) <= max(20, len(raw.parts))
+        grew += len(out.parts) > len(raw.parts)
+        volume = lambda parts: sum(p.template.volume for p in parts if p.template.is_watertight)  # noqa: E731
+        assert volume(out.parts) == pytest.approx(volume(raw.parts), rel=1e-6)
+        lo, hi = (np.vstack([_world(p) for p in raw.parts]).min(0), np.vstack([_world(p) for p in raw.parts]).max(0))
+        for p in out.parts:
+            assert (_world(p) >= lo - 1e-9).all() and (_world(p) <= hi + 1e-9).all()
+        # A template key means one template object: copies stay exact copies.
+        by_key = {}
+        for p in out.parts:
+            assert by_key.setdefault(p.template_key, p.template) is p.template
+    assert grew >= 4
+
+
+def test_a_shape_at_or_above_its_target_is_left_as_it_is():
+    raw = compose_raw_shape("table", np.random.default_rng(0))
+    assert split_parts(raw, np.random.default_rng(0), len(raw.parts)) is raw
+    assert split_parts(raw, np.random.default_rng(0), 2) is raw
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_processed_split_shapes_keep_pieces_in_contact_and_equivalents_equivalent(category):
+    seen = 0
+    for seed in range(8):
+        raw, out = _split(category, seed)
+        pieces = [i for i, p in enumerate(out.parts) if p.label in CUT_LABELS]
+        if not pieces:
+            continue
+        seen += 1
+        rec = process_raw_shape(out, f"{category}_{seed}", seed)
+        flags = rec.contact_points[..., 0] > 0.5
+        assert all(flags[i].any() for i in pieces)
+        keys = [p.template_key for p in out.parts]
+        for i in pieces:
+            for j in range(rec.num_parts):
+                if keys[i] == keys[j]:
+                    assert rec.geo_part_ids[i] == rec.geo_part_ids[j]
+                    assert np.array_equal(rec.part_pcs[i], rec.part_pcs[j])
+    assert seen >= 2

@@ -11,7 +11,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from .granularity import COARSE_P, merge_parts
+from .granularity import COARSE_P, merge_parts, split_parts
 from .process import ShapeRecord, process_raw_shape
 from .synthetic import GENERATORS, MAX_PARTS, MIN_PARTS, compose_raw_shape, generate_raw_shape
 
@@ -21,19 +21,22 @@ def shape_seed(seed: int, index: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, index])
 
 
-MERGES = ("to-count", "v4")  # how the grammar cuts a shape down to its drawn part count (generate_record)
+MERGES = ("two-way", "to-count", "v4")  # how the grammar brings a shape to its drawn part count (generate_record)
+DEFAULT_MERGE = MERGES[0]
 
 
 def generate_record(category: str, seed: int, index: int, coarse_p: float = COARSE_P,
                     family: str | None = None, exclude_families: Iterable[str] = (), generator: str = "grammar",
-                    held_out: Iterable[str] = (), required: Iterable[str] = (), merge: str = "to-count") -> ShapeRecord:
+                    held_out: Iterable[str] = (), required: Iterable[str] = (), merge: str = DEFAULT_MERGE) -> ShapeRecord:
     """Shape `index` of the split seeded `seed`, processed into the dataset conventions.
 
     coarse_p: chance that its touching parts are merged into compound parts (data.granularity).
     generator: "grammar" (the compositional generator) or "families" (the templates of splits v1-v3).
     held_out, required: the grammar's "slot=option" tags never drawn, and always drawn.
-    merge (grammar): "to-count" merges a shape above its drawn part count until it is at or below
-    it, the rest not at all; "v4" (test splits v4) always merges a shape above its count (each
+    merge (grammar): "two-way" merges a shape above its drawn part count until it is at or below
+    it, and cuts parts of one below it into pieces until it is at it or nothing is left to cut
+    (data.granularity.split_parts); "to-count" merges as two-way does and leaves the rest whole
+    (the training data of the releases of 2026-12-24); "v4" (test splits v4) always merges a shape above its count (each
     applicable rule with chance RULE_P) and the rest with chance coarse_p, which overshoots, so
     coarse shapes outnumber fine ones.
     family: only this family (None: any); exclude_families: families never drawn (held-out
@@ -57,20 +60,22 @@ def generate_record(category: str, seed: int, index: int, coarse_p: float = COAR
 
 
 def grammar_shape(category: str, rng: np.random.Generator, merge_rng: np.random.Generator,
-                  held_out: tuple[str, ...] = (), required: tuple[str, ...] = (), merge: str = "to-count",
+                  held_out: tuple[str, ...] = (), required: tuple[str, ...] = (), merge: str = DEFAULT_MERGE,
                   coarse_p: float = COARSE_P):
     """(part count drawn, parts generated, the merged RawShape): a grammar shape before processing."""
     if merge not in MERGES:
         raise ValueError(f"unknown merge {merge!r}; choose one of {', '.join(MERGES)}")
     raw, drawn = even_part_counts(category, rng, held_out, required)
-    if merge == "to-count":
+    if merge == "two-way" and len(raw.parts) < drawn:
+        return drawn, len(raw.parts), split_parts(raw, merge_rng, drawn)
+    if merge in ("two-way", "to-count"):
         return drawn, len(raw.parts), merge_parts(raw, merge_rng, target=drawn)
     if len(raw.parts) > drawn:  # v4: above its drawn count, every rule may fire
         coarse_p = 1.0
     return drawn, len(raw.parts), merge_parts(raw, merge_rng, coarse_p)
 
 
-def grammar_part_counts(category: str, num: int, seed: int, merge: str = "to-count") -> np.ndarray:
+def grammar_part_counts(category: str, num: int, seed: int, merge: str = DEFAULT_MERGE) -> np.ndarray:
     """(num, 3) int: part count drawn, generated and merged, of grammar shapes 0 .. num - 1 of split `seed`.
 
     The counts a split of `data generate` will have, without the cost of processing the shapes.
@@ -108,7 +113,7 @@ def even_part_counts(category: str, rng: np.random.Generator, held_out: tuple[st
 
 def generate_records(category: str, num: int, seed: int, start: int = 0, coarse_p: float = COARSE_P,
                      exclude_families: Iterable[str] = (), generator: str = "grammar", held_out: Iterable[str] = (),
-                     required: Iterable[str] = (), merge: str = "to-count") -> Iterator[ShapeRecord]:
+                     required: Iterable[str] = (), merge: str = DEFAULT_MERGE) -> Iterator[ShapeRecord]:
     """Shapes start .. start + num - 1 of the split seeded `seed` (see generate_record for the options)."""
     for i in range(start, start + num):
         yield generate_record(category, seed, i, coarse_p, exclude_families=exclude_families, generator=generator,
@@ -145,7 +150,7 @@ def _worker_init() -> None:
 
 def generate_parallel(category: str, num: int, seed: int, workers: int = 1,
                       exclude_families: Iterable[str] = (), generator: str = "grammar", held_out: Iterable[str] = (),
-                      required: Iterable[str] = (), merge: str = "to-count") -> Iterator[ShapeRecord]:
+                      required: Iterable[str] = (), merge: str = DEFAULT_MERGE) -> Iterator[ShapeRecord]:
     """Shapes 0 .. num - 1 of the split seeded `seed`, in order, from up to `usable_workers` processes.
 
     The same shapes as `generate_records`, whatever the number of workers (each depends on (seed, i) only).

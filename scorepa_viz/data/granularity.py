@@ -1,4 +1,4 @@
-"""Part granularity as in real furniture: touching parts merged into compound parts.
+"""Part granularity as in real furniture: touching parts merged into compound parts, or cut into pieces.
 
 Real chairs and tables (PartNet, flat-pack kits) often come in a few coarse parts: a side frame
 that is front leg, rear leg and back post in one piece, a U-shaped pair of legs, a seat with its
@@ -12,6 +12,18 @@ generated `RawShape`, before processing frames the parts:
 - the two sides of a split rule share one template when one is a rigid motion of the other
   (a side frame and its mirror image usually are), so equivalent parts stay equivalent; otherwise
   they are two templates, as mirror-image parts of real data are.
+
+The other way, real furniture is often finer than one piece a slot: a table top or a bench seat of
+glued boards, a shelf of planks, a floor lamp's pole in screw-together sections, a lamp base on a
+plinth. `split_parts` cuts such parts of a shape below its drawn part count (a `Cut` names the
+label, the pieces' label and how it cuts), so that fine shapes are as common as coarse ones:
+
+- only convex parts are cut (slabs, boxes, rounded boxes, cylinders), each piece the convex hull of
+  the part between two cut planes: pieces are closed, they meet face to face, and together they
+  fill the part exactly;
+- every copy of a template is cut alike, and pieces that are one shape moved (the middle boards of
+  a top, the sections of a pole) share one template, so equivalent parts stay equivalent;
+- pieces keep real sizes: boards at least 5 cm wide, pole sections at least 20 cm long.
 
 Pure numpy / trimesh; no file I/O.
 """
@@ -222,3 +234,146 @@ def merge_parts(raw: RawShape, rng: np.random.Generator, coarse_p: float = COARS
             next_key += 1
     kept = [p for i, p in enumerate(parts) if not taken[i]]
     return RawShape(raw.category, raw.family, kept + [c for c in compounds if c is not None])
+
+
+# --------------------------------------------------------------------------- splitting
+
+
+@dataclass(frozen=True)
+class Cut:
+    """Cut convex parts labelled `label` into pieces labelled `into`.
+
+    how: "boards" cuts across the part's middle axis, so the pieces run along its longest one (a
+    top of planks); "sections" cuts across the longest axis (a pole in sections); "layers" across
+    the up axis (a base on a plinth). `least`: the smallest piece, in metres along the cut axis.
+    """
+
+    label: str
+    into: str
+    how: str
+    least: float
+    most: int = 6  # pieces at most
+
+
+# Sizes: glued-board tops and shelves use sawn boards of the common nominal widths, 1x4 to 1x8
+# (8.9-18.4 cm actual, the American Softwood Lumber Standard, NIST PS 20); slatted seats and backs
+# go down to about 5 cm slats. Floor-lamp poles come in screw-together lengths, and task-lamp arm
+# segments are 22-45 cm (the lamp module's sources), so no section is under 20 cm.
+CUTS: dict[str, tuple[Cut, ...]] = {
+    "chair": (
+        Cut("seat", "seat_board", "boards", 0.05, 5),
+        Cut("back", "back_board", "boards", 0.05, 4),
+    ),
+    "table": (
+        Cut("top", "top_plank", "boards", 0.08),
+        Cut("shelf", "shelf_board", "boards", 0.08, 4),
+        Cut("side_panel", "panel_board", "boards", 0.08, 4),
+        Cut("modesty_panel", "panel_board", "boards", 0.08, 3),
+    ),
+    "lamp": (
+        Cut("pole", "pole_section", "sections", 0.2, 5),
+        Cut("arm", "arm_section", "sections", 0.2, 3),
+        Cut("base", "base_layer", "layers", 0.012, 2),
+    ),
+}
+_ROTATIONS = [np.eye(4)] + [trimesh.transformations.rotation_matrix(np.pi, a) for a in np.eye(3)]
+
+
+def _cut_axis(extents: np.ndarray, how: str) -> int:
+    if how == "layers":
+        return 1
+    order = np.argsort(extents)  # smallest, middle, longest
+    return int(order[1] if how == "boards" else order[2])
+
+
+def _slab_piece(mesh: trimesh.Trimesh, axis: int, lo: float, hi: float) -> trimesh.Trimesh:
+    """The part of convex `mesh` with lo <= x_axis <= hi: the hull of its vertices there and of its
+    edges' crossings of the two planes."""
+    v = mesh.vertices
+    x = v[:, axis]
+    points = [v[(x >= lo - 1e-12) & (x <= hi + 1e-12)]]
+    a, b = v[mesh.edges_unique[:, 0]], v[mesh.edges_unique[:, 1]]
+    for c in (lo, hi):
+        da, db = a[:, axis] - c, b[:, axis] - c
+        cross = da * db < 0
+        t = (da[cross] / (da[cross] - db[cross]))[:, None]
+        points.append(a[cross] + t * (b[cross] - a[cross]))
+    return trimesh.convex.convex_hull(np.concatenate(points))
+
+
+def _match(a: trimesh.Trimesh, b: trimesh.Trimesh) -> np.ndarray | None:
+    """A rotation (4, 4) about the origin taking centred mesh a onto centred mesh b, or None."""
+    if len(a.vertices) != len(b.vertices):
+        return None
+    tree = cKDTree(b.vertices)
+    scale = max(float(np.ptp(b.vertices, axis=0).max()), 1.0)
+    for m in _ROTATIONS:
+        if tree.query(trimesh.transform_points(a.vertices, m))[0].max() < _SAME * scale:
+            return m
+    return None
+
+
+def cut_template(template: trimesh.Trimesh, axis: int, pieces: int) -> list[tuple[int, trimesh.Trimesh, np.ndarray]]:
+    """`template` cut into `pieces` equal slabs along `axis`: (piece shape index, its centred mesh, its
+    placement in the template's frame), one per piece. Pieces that are one shape moved get the same
+    index and the same mesh object."""
+    lo, hi = template.bounds[:, axis]
+    edges = np.linspace(lo, hi, pieces + 1)
+    shapes: list[trimesh.Trimesh] = []
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        piece = _slab_piece(template, axis, a, b)
+        centre = piece.bounds.mean(axis=0)
+        piece.apply_translation(-centre)
+        place = np.eye(4)
+        place[:3, 3] = centre
+        for k, shape in enumerate(shapes):
+            m = _match(shape, piece)
+            if m is not None:
+                out.append((k, shape, place @ m))
+                break
+        else:
+            shapes.append(piece)
+            out.append((len(shapes) - 1, piece, place))
+    return out
+
+
+def split_parts(raw: RawShape, rng: np.random.Generator, target: int) -> RawShape:
+    """Cut parts of `raw` into pieces (module docstring) until it has `target` parts, or no cut is left.
+
+    The cuts are tried in a random order, each template of a cut's label once; a template with m
+    copies cut into n pieces adds m (n - 1) parts, so n is the most that keeps the count at or below
+    the target (and the piece sizes real). Deterministic given rng. Returns `raw` itself when
+    nothing is cut.
+    """
+    parts = list(raw.parts)
+    if len(parts) >= target:
+        return raw
+    cuts = CUTS.get(raw.category, ())
+    next_key = max(p.template_key for p in parts) + 1
+    changed = False
+    for c in rng.permutation(len(cuts)):
+        cut = cuts[int(c)]
+        keys = sorted({p.template_key for p in parts if p.label == cut.label})
+        for key in rng.permutation(keys) if keys else ():
+            copies = [i for i, p in enumerate(parts) if p.template_key == key]
+            room = (target - len(parts)) // len(copies)
+            template = parts[copies[0]].template
+            if room < 1 or not template.is_convex:
+                continue
+            extents = np.ptp(template.vertices, axis=0)
+            axis = _cut_axis(extents, cut.how)
+            n = min(cut.most, 1 + room, int(extents[axis] // cut.least))
+            if n < 2:
+                continue
+            n = int(rng.integers(2, n + 1)) if rng.random() < 0.3 else n  # now and then fewer, wider pieces
+            pieces = cut_template(template, axis, n)
+            keyed = {k: next_key + k for k, _, _ in pieces}
+            next_key += len(keyed)
+            for i in copies:
+                parts[i] = [RawPart(mesh, parts[i].transform @ place, cut.into, keyed[k]) for k, mesh, place in pieces]
+            parts = [q for p in parts for q in (p if isinstance(p, list) else [p])]
+            changed = True
+            if len(parts) >= target:
+                return RawShape(raw.category, raw.family, parts)
+    return RawShape(raw.category, raw.family, parts) if changed else raw
