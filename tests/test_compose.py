@@ -151,12 +151,13 @@ def test_data_generate_records_its_merge_and_refuses_it_for_the_families(tmp_pat
 
 
 @pytest.mark.parametrize("category", CATEGORIES)
-def test_two_way_merges_as_to_count_and_cuts_the_shapes_below_their_count(category):
+def test_two_way_merges_shapes_above_their_count_and_cuts_those_below(category):
     two, one = _counts(category, "two-way"), _counts(category, "to-count")
     drawn, before, after = two.T
-    assert np.array_equal(two[before >= drawn], one[before >= drawn])  # above the count: the same merge
-    below = before < drawn
+    above, below = before > drawn, before < drawn
+    assert (after[above] <= before[above]).all() and (after[above] >= 2).all()
     assert (after[below] >= before[below]).all() and (after[below] <= drawn[below]).all()
-    if category != "chair":  # few chairs come out below their count; tables and lamps do
-        assert (after[below] > before[below]).sum() >= 5
-        assert (two[:, 2] >= 15).sum() > (one[:, 2] >= 15).sum()  # the fine end fills
+    assert (after[below] > before[below]).sum() >= (3 if category == "chair" else 5)
+    # Nearer the drawn count than merging alone, and the fine end fills.
+    assert np.abs(after - drawn).mean() < 0.6 * np.abs(one[:, 2] - one[:, 0]).mean()
+    assert (after >= 15).sum() > (one[:, 2] >= 15).sum()

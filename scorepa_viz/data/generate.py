@@ -65,7 +65,7 @@ def grammar_shape(category: str, rng: np.random.Generator, merge_rng: np.random.
     """(part count drawn, parts generated, the merged RawShape): a grammar shape before processing."""
     if merge not in MERGES:
         raise ValueError(f"unknown merge {merge!r}; choose one of {', '.join(MERGES)}")
-    raw, drawn = even_part_counts(category, rng, held_out, required)
+    raw, drawn = even_part_counts(category, rng, held_out, required, TWO_WAY_TRIES if merge == "two-way" else EVEN_TRIES)
     if merge == "two-way" and len(raw.parts) < drawn:
         return drawn, len(raw.parts), split_parts(raw, merge_rng, drawn)
     if merge in ("two-way", "to-count"):
@@ -90,19 +90,24 @@ def grammar_part_counts(category: str, num: int, seed: int, merge: str = DEFAULT
 
 
 EVEN_TRIES = 8  # compositional shapes drawn per record, the one nearest its drawn part count kept
+# two-way: more draws, as cutting cannot reach every count (lamps have few convex parts to cut).
+# On the first 100 shapes of the test seed, the mean distance to the drawn count falls from 0.71 to
+# 0.16 parts (lamps), 0.56 to 0.27 (tables), 0.36 to 0.08 (chairs); raw shapes take about twice as
+# long, a fifth of the time processing takes.
+TWO_WAY_TRIES = 24
 
 
 def even_part_counts(category: str, rng: np.random.Generator, held_out: tuple[str, ...],
-                     required: tuple[str, ...]):
+                     required: tuple[str, ...], tries: int = EVEN_TRIES):
     """(a compositional shape, the part count drawn for it): counts drawn uniform on 2..20.
 
     Plans have the part counts their options give (most chairs 8-15): left alone, a split has few
-    coarse and few very fine shapes. So a count is drawn first, then up to EVEN_TRIES shapes, and
+    coarse and few very fine shapes. So a count is drawn first, then up to `tries` shapes, and
     the nearest kept; one still above its count is cut coarse by merging (generate_record).
     """
     target = int(rng.integers(MIN_PARTS, MAX_PARTS + 1))
     best = None
-    for _ in range(EVEN_TRIES):
+    for _ in range(tries):
         raw = compose_raw_shape(category, rng, held_out, required)
         if best is None or abs(len(raw.parts) - target) < abs(len(best.parts) - target):
             best = raw
