@@ -90,10 +90,8 @@ def grammar_part_counts(category: str, num: int, seed: int, merge: str = DEFAULT
 
 
 EVEN_TRIES = 8  # compositional shapes drawn per record, the one nearest its drawn part count kept
-# two-way: more draws, as cutting cannot reach every count (lamps have few convex parts to cut).
-# On the first 100 shapes of the test seed, the mean distance to the drawn count falls from 0.71 to
-# 0.16 parts (lamps), 0.56 to 0.27 (tables), 0.36 to 0.08 (chairs); raw shapes take about twice as
-# long, a fifth of the time processing takes.
+# two-way: after EVEN_TRIES, more draws while the nearest shape is still below its count, as cutting
+# cannot reach every count (lamps have few convex parts to cut); merging reaches any count above.
 TWO_WAY_TRIES = 24
 
 
@@ -103,15 +101,16 @@ def even_part_counts(category: str, rng: np.random.Generator, held_out: tuple[st
 
     Plans have the part counts their options give (most chairs 8-15): left alone, a split has few
     coarse and few very fine shapes. So a count is drawn first, then up to `tries` shapes, and
-    the nearest kept; one still above its count is cut coarse by merging (generate_record).
+    the nearest kept; past EVEN_TRIES draws only while the nearest is below the count. One still
+    above its count is cut coarse by merging, one below fine by cutting (grammar_shape).
     """
     target = int(rng.integers(MIN_PARTS, MAX_PARTS + 1))
     best = None
-    for _ in range(tries):
+    for k in range(tries):
         raw = compose_raw_shape(category, rng, held_out, required)
         if best is None or abs(len(raw.parts) - target) < abs(len(best.parts) - target):
             best = raw
-        if len(best.parts) == target:
+        if len(best.parts) == target or (k + 1 >= EVEN_TRIES and len(best.parts) > target):
             break
     return best, target
 
