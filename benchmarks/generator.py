@@ -6,6 +6,7 @@ of seed 0 (each shape generated, processed into the dataset conventions and merg
 `scorepa-viz data generate` does); --profile adds the functions that take the most time.
 
     python benchmarks/generator.py --shapes 40
+    python benchmarks/generator.py --shapes 40 --generator grammar --merge to-count
     python benchmarks/generator.py --shapes 40 --category chair --profile
     python benchmarks/generator.py --histogram 300
 
@@ -23,18 +24,19 @@ import time
 import numpy as np
 import torch
 
-from scorepa_viz.data.generate import MERGES, generate_record, grammar_part_counts
+from scorepa_viz.data.generate import DEFAULT_MERGE, MERGES, generate_record, grammar_part_counts
 from scorepa_viz.paths import TEST_SPLIT_SEED
 
 CATEGORIES = ("chair", "table", "lamp")
 GENERATORS = ("grammar", "families")
 
 
-def shapes_per_second(category: str, generator: str, shapes: int) -> float:
-    generate_record(category, 0, 10_000, generator=generator)  # imports and caches warm
+def shapes_per_second(category: str, generator: str, shapes: int, merge: str = DEFAULT_MERGE) -> float:
+    kw = {"merge": merge} if generator == "grammar" else {}
+    generate_record(category, 0, 10_000, generator=generator, **kw)  # imports and caches warm
     start = time.perf_counter()
     for i in range(shapes):
-        generate_record(category, 0, i, generator=generator)
+        generate_record(category, 0, i, generator=generator, **kw)
     return shapes / (time.perf_counter() - start)
 
 
@@ -55,6 +57,7 @@ def main() -> None:
     parser.add_argument("--shapes", type=int, default=40, help="shapes timed per category and generator")
     parser.add_argument("--category", choices=CATEGORIES, action="append", help="default: all three")
     parser.add_argument("--generator", choices=GENERATORS, action="append", help="default: both")
+    parser.add_argument("--merge", choices=MERGES, default=DEFAULT_MERGE, help="the grammar's merge (default: %(default)s)")
     parser.add_argument("--profile", action="store_true", help="also print the 12 costliest functions")
     parser.add_argument("--histogram", type=int, metavar="N", help="print part-count histograms of N shapes instead")
     args = parser.parse_args()
@@ -62,13 +65,14 @@ def main() -> None:
     if args.histogram:
         print_histograms(args.category or CATEGORIES, args.histogram)
         return
-    print(f"{'category':<8} {'generator':<9} {'shapes/s/core':>13} {'s/shape':>8}   (target: 50 chairs/s/core)")
+    print(f"{'category':<8} {'generator':<9} {'shapes/s/core':>13} {'s/shape':>8}   (target: 50 chairs/s/core; "
+          f"grammar --merge {args.merge})")
     for category in args.category or CATEGORIES:
         for generator in args.generator or GENERATORS:
             profile = cProfile.Profile() if args.profile else None
             if profile:
                 profile.enable()
-            rate = shapes_per_second(category, generator, args.shapes)
+            rate = shapes_per_second(category, generator, args.shapes, args.merge)
             print(f"{category:<8} {generator:<9} {rate:>13.2f} {1 / rate:>8.3f}", flush=True)
             if profile:
                 profile.disable()
