@@ -36,9 +36,9 @@ def generate_record(category: str, seed: int, index: int, coarse_p: float = COAR
     merge (grammar): "two-way" merges a shape above its drawn part count until it is at or below
     it, and cuts parts of one below it into pieces until it is at it or nothing is left to cut
     (data.granularity.split_parts); "to-count" merges as two-way does and leaves the rest whole
-    (the training data of the releases of 2026-12-24); "v4" (test splits v4) always merges a shape above its count (each
-    applicable rule with chance RULE_P) and the rest with chance coarse_p, which overshoots, so
-    coarse shapes outnumber fine ones.
+    (the training data of the releases of 2026-12-24); "v4" (test splits v4) always merges a shape
+    above its count (each applicable rule with chance RULE_P) and the rest with chance coarse_p,
+    which overshoots, so coarse shapes outnumber fine ones.
     family: only this family (None: any); exclude_families: families never drawn (held-out
     families), the rest keep their weights. Both for the families generator only.
     """

@@ -351,7 +351,6 @@ def split_parts(raw: RawShape, rng: np.random.Generator, target: int) -> RawShap
         return raw
     cuts = CUTS.get(raw.category, ())
     next_key = max(p.template_key for p in parts) + 1
-    changed = False
     for c in rng.permutation(len(cuts)):
         cut = cuts[int(c)]
         keys = sorted({p.template_key for p in parts if p.label == cut.label})
@@ -370,10 +369,8 @@ def split_parts(raw: RawShape, rng: np.random.Generator, target: int) -> RawShap
             pieces = cut_template(template, axis, n)
             keyed = {k: next_key + k for k, _, _ in pieces}
             next_key += len(keyed)
-            for i in copies:
-                parts[i] = [RawPart(mesh, parts[i].transform @ place, cut.into, keyed[k]) for k, mesh, place in pieces]
-            parts = [q for p in parts for q in (p if isinstance(p, list) else [p])]
-            changed = True
+            parts = [q for p in parts for q in ([RawPart(mesh, p.transform @ place, cut.into, keyed[k])
+                                                 for k, mesh, place in pieces] if p.template_key == key else [p])]
             if len(parts) >= target:
                 return RawShape(raw.category, raw.family, parts)
-    return RawShape(raw.category, raw.family, parts) if changed else raw
+    return raw if len(parts) == len(raw.parts) else RawShape(raw.category, raw.family, parts)  # a cut always adds parts
