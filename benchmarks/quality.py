@@ -9,7 +9,8 @@ machines of different speed compare at equal steps, not at equal minutes. 3430 s
 `attention` row's 20 minutes gave on the machine of its first rows.
 
 The training file (--train-shapes shapes of the compositional generator, seed 0) and the validation
-split (--val-shapes shapes, seed 4242, never used for training) are generated once under
+split (--val-shapes shapes, seed 4242, never used for training), both `--merge v4` as the first rows'
+files were made before merge modes existed, are generated once under
 runs/quality/ and reused, so every recipe sees the same data. Each run trains from scratch for
 --minutes of wall time (both cores, nothing else heavy beside it), then samples K (--samples)
 assemblies of every validation shape with FPC N 250 + C_F 50 and prints one row:
@@ -82,8 +83,9 @@ RECIPES = {
 
 def data(category: str, name: str, num: int, seed: int) -> Path:
     path = ROOT / f"{category}_{name}_{num}.h5"
-    if not path.exists():
-        generate_file(GenerateConfig(category=category, out=path, split=name, num=num, seed=seed, workers=2))
+    if not path.exists():  # merge v4: the part counts of the files the first rows were measured on
+        generate_file(GenerateConfig(category=category, out=path, split=name, num=num, seed=seed, workers=2,
+                                     merge="v4"))
     return path
 
 
