@@ -139,7 +139,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.steps < 1 or args.shapes < 1:
         ap.error("--steps and --shapes must be >= 1")
-    records = list(generate_records("chair", args.shapes, seed=5))
+    records = list(generate_records("chair", args.shapes, seed=5, merge="v4"))  # the part counts of its first rows
     shipped = TrainConfig(score_net=CPU_MODEL, optim=OptimConfig())
     session3 = replace(shipped, precision="fp32")
     previous = replace(session3, score_net=replace(CPU_MODEL, graph="self-loops", instance_label="rank"))

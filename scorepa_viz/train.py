@@ -97,6 +97,9 @@ class TrainConfig:
     # Which generator makes the validation shapes: grammar (as data split v4 on) or families (v1-v3,
     # for a run resumed from before the grammar, whose curve must stay comparable).
     val_generator: Literal["grammar", "families"] = "grammar"
+    # How the grammar's validation shapes are merged (data.generate.MERGES), pinned here rather than
+    # taken from `data generate`'s default, so that a change of that default leaves the curve comparable.
+    val_merge: Literal["two-way", "to-count", "v4"] = "two-way"
     save_every: int = 250  # steps between saves of the resumable state (last.pt)
     resume: bool = False  # go on from the run directory's last.pt
     # Start from the weights of a checkpoint (e.g. checkpoints/chair.safetensors) with a fresh optimiser
@@ -343,7 +346,8 @@ def _train(cfg: TrainConfig, out: Path, rank: int, world: int, device: torch.dev
     """Algorithm 1 in named steps: start (or resume), then step, validate and save, and export at the end."""
     records = [rec for path in cfg.data_paths() for rec in load_records(path, cfg.category)]
     weights = draw_weights(records, cfg.part_count_power)
-    val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED, generator=cfg.val_generator))
+    val_records = list(generate_records(cfg.category, cfg.val_shapes, VAL_SEED, generator=cfg.val_generator,
+                                        merge=cfg.val_merge))
     run = _start(cfg, out, rank, device)
     loss_module = _LossModule(run.net, cfg)
     if world > 1:

@@ -116,6 +116,25 @@ def test_merging_to_the_drawn_count_only_moves_towards_it_and_lands_near_it(cate
     assert np.median(np.abs(after - drawn)[cut]) <= 1
 
 
+# Part counts of shapes 0-11 of seed 1 in the two modes that made training data (to-count: the
+# releases of 2026-12-24; two-way: the lamp after them, seed 2): a change to either mode shows here,
+# not only later as training data that its recorded command no longer reproduces.
+PINNED_COUNTS = {
+    ("chair", "to-count"): [9, 15, 10, 3, 15, 3, 15, 13, 11, 15, 15, 12],
+    ("chair", "two-way"): [9, 15, 10, 3, 18, 3, 18, 14, 12, 15, 17, 12],
+    ("table", "to-count"): [5, 15, 8, 5, 18, 3, 17, 16, 13, 13, 14, 10],
+    ("table", "two-way"): [5, 15, 8, 5, 18, 3, 17, 16, 13, 16, 15, 12],
+    ("lamp", "to-count"): [2, 16, 8, 3, 15, 3, 15, 14, 12, 11, 14, 10],
+    ("lamp", "two-way"): [2, 16, 8, 3, 15, 3, 15, 14, 12, 15, 16, 12],
+}
+
+
+@pytest.mark.parametrize("category, merge", sorted(PINNED_COUNTS))
+def test_the_merge_modes_still_give_the_part_counts_their_training_data_was_made_with(category, merge):
+    counts = generate.grammar_part_counts(category, 12, 1, merge)[:, 2]
+    assert counts.tolist() == PINNED_COUNTS[category, merge]
+
+
 def test_merging_to_the_count_balances_coarse_and_fine_chairs_where_v4_did_not():
     made = {m: _counts("chair", m)[:, 2] for m in ("to-count", "v4")}
     coarse = {m: (n <= 7).mean() for m, n in made.items()}
@@ -144,10 +163,15 @@ def test_data_generate_records_its_merge_and_refuses_it_for_the_families(tmp_pat
     assert main(["data", "generate", "--category", "chair", "--num", "2", "--merge", "v4", "--out", str(out)]) == 0
     with h5py.File(out) as f:
         assert f.attrs["merge"] == "v4"
-    assert main(["data", "generate", "--category", "chair", "--num", "2", "--generator", "families",
-                 "--merge", "v4", "--out", str(tmp_path / "f.h5")]) == 2
-    assert "--merge" in capsys.readouterr().err
-    assert not (tmp_path / "f.h5").exists()
+    for merge in ("v4", "two-way"):  # the default too, when named: the families generator never merges to a count
+        assert main(["data", "generate", "--category", "chair", "--num", "2", "--generator", "families",
+                     "--merge", merge, "--out", str(tmp_path / "f.h5")]) == 2
+        assert "--merge" in capsys.readouterr().err
+        assert not (tmp_path / "f.h5").exists()
+    default = tmp_path / "default.h5"
+    assert main(["data", "generate", "--category", "chair", "--num", "2", "--out", str(default)]) == 0
+    with h5py.File(default) as f:
+        assert f.attrs["merge"] == "two-way"
 
 
 @pytest.mark.parametrize("category", CATEGORIES)

@@ -5,10 +5,11 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from scorepa_viz.data.granularity import merge_parts, rigid_copy
-from scorepa_viz.data.granularity import RULES
+from scorepa_viz.data.granularity import CUTS, RULES, cut_template, merge_parts, rigid_copy, split_parts
 from scorepa_viz.data.process import compute_contact_points, process_raw_shape
-from scorepa_viz.data.synthetic import CATEGORIES, generate_raw_shape
+from scorepa_viz.data.synthetic import CATEGORIES, compose_raw_shape, generate_raw_shape
+from scorepa_viz.data.synthetic.common import _rounded_box
+from scorepa_viz.data.synthetic.primitives import _box, _cylinder
 
 SEEDS = range(12)
 MERGED_LABELS = {r.name for rules in RULES.values() for r in rules} - {"seat", "back", "top", "frame", "base", "arm"}
@@ -119,11 +120,6 @@ def test_processed_merged_shapes_follow_the_dgl_conventions(category):
 
 # --------------------------------------------------------------------------- splitting
 
-from scorepa_viz.data.granularity import CUTS, cut_template, split_parts  # noqa: E402
-from scorepa_viz.data.synthetic import compose_raw_shape  # noqa: E402
-from scorepa_viz.data.synthetic.common import _rounded_box  # noqa: E402
-from scorepa_viz.data.synthetic.primitives import _box, _cylinder  # noqa: E402
-
 CUT_LABELS = {c.into for cuts in CUTS.values() for c in cuts}
 
 
@@ -142,10 +138,15 @@ def test_cutting_a_convex_part_fills_it_with_closed_pieces_that_meet_face_to_fac
     for (_, hi), (lo, _) in zip(bounds[:-1], bounds[1:]):
         assert hi == pytest.approx(lo, abs=1e-9)  # neighbours share their cut face
     assert bounds[0][0] == pytest.approx(mesh.bounds[0, axis]) and bounds[-1][1] == pytest.approx(mesh.bounds[1, axis])
-    # Pieces of one shape index are that shape moved: their placed surfaces match exactly.
-    for k, m, t in cut:
-        assert cKDTree(trimesh.transform_points(m.vertices, t)).query(
-            np.vstack([p.vertices for p in placed]))[0].min() < 1e-9
+    # Each piece lies inside the part (with the volumes summing to the part's and neighbours meeting
+    # only at their cut faces, the pieces fill it). A shared piece placed without its turn fails this.
+    assert all(_inside(p.vertices, mesh) for p in placed)
+
+
+def _inside(points: np.ndarray, convex: trimesh.Trimesh, tol: float = 1e-9) -> bool:
+    """Whether every point lies in or on convex mesh `convex` (behind each face's plane)."""
+    normals, origins = convex.face_normals, convex.triangles[:, 0]
+    return bool((np.einsum("fk,pfk->pf", normals, points[:, None, :] - origins[None]) <= tol).all())
 
 
 def _split(category, seed, target=20):
@@ -165,6 +166,11 @@ def test_splitting_raises_the_count_towards_the_target_and_keeps_the_volume(cate
         lo, hi = (np.vstack([_world(p) for p in raw.parts]).min(0), np.vstack([_world(p) for p in raw.parts]).max(0))
         for p in out.parts:
             assert (_world(p) >= lo - 1e-9).all() and (_world(p) <= hi + 1e-9).all()
+        # Every piece lies inside the part it was cut from (placement and turn included).
+        sources = [trimesh.Trimesh(_world(q), q.template.faces) for q in raw.parts if q.template.is_convex]
+        for p in out.parts:
+            if p.label in CUT_LABELS and not any(p is q for q in raw.parts):
+                assert any(_inside(_world(p), s, 1e-7) for s in sources)
         # A template key means one template object: copies stay exact copies.
         by_key = {}
         for p in out.parts:

@@ -44,7 +44,7 @@ class GenerateConfig:
     generator: Literal["grammar", "families"] = "grammar"  # grammar: slots combined freely (split v4 on); families: the templates of splits v1-v3.
     hold_out: tuple[str, ...] = ()  # grammar options never drawn, e.g. support=pedestal back=ladder (a leave-one-out check's training set).
     require: tuple[str, ...] = ()  # grammar options every shape has (that check's test set).
-    merge: Literal["two-way", "to-count", "v4"] = "two-way"  # grammar: two-way merges a shape down to its drawn part count (uniform on 2-20) and cuts one below it into pieces (boards, pole sections) up to it; to-count only merges (the training data of 2026-12-24); v4 overshoots, as test splits v4 were made.
+    merge: Literal["two-way", "to-count", "v4"] | None = None  # grammar (default two-way): two-way merges a shape down to its drawn part count (uniform on 2-20) and cuts one below it into pieces (boards, pole sections) up to it; to-count only merges (the training data of 2026-12-24); v4 overshoots, as test splits v4 were made.
     exclude_families: tuple[str, ...] = ()  # families generator: leave these families out (e.g. shell folding).
     only_families: tuple[str, ...] = ()  # families generator: only these families.
 
@@ -65,18 +65,19 @@ def generate_file(config: GenerateConfig) -> int:
     if grammar and (config.exclude_families or config.only_families):
         raise ValueError("--exclude-families and --only-families are the families generator's: "
                          "pass --generator families, or --hold-out / --require grammar options")
-    if not grammar and (config.hold_out or config.require or config.merge != DEFAULT_MERGE):
+    if not grammar and (config.hold_out or config.require or config.merge is not None):
         raise ValueError("--hold-out, --require and --merge are the grammar's options: leave --generator at grammar")
+    merge = config.merge or DEFAULT_MERGE
     exclude = () if grammar else held_out(category, config.exclude_families, config.only_families)
     if grammar:  # the tags are checked, and a plan that satisfies them must exist, before the work
         GRAMMARS[category].draw(np.random.default_rng(0), config.hold_out, config.require)
     check_output_path(config.out)  # before the work: a full or read-only disk must not cost the whole run
     shapes = generate_parallel(category, num, config.seed, workers, exclude, generator=config.generator,
-                               held_out=config.hold_out, required=config.require, merge=config.merge)
+                               held_out=config.hold_out, required=config.require, merge=merge)
     bar = tqdm(shapes, total=num, desc=f"generate {category}/{config.split}")
     if grammar:
         attrs = {"generator": "scorepa_viz.data.synthetic.compose", "seed": config.seed, "num": num,
-                 "held_out": " ".join(config.hold_out), "required": " ".join(config.require), "merge": config.merge}
+                 "held_out": " ".join(config.hold_out), "required": " ".join(config.require), "merge": merge}
     else:  # as splits v1-v3 were written
         attrs = {"generator": "scorepa_viz.data.synthetic", "seed": config.seed, "num": num,
                  "excluded_families": ",".join(exclude)}

@@ -62,7 +62,8 @@ def generate_record(category: str, seed: int, index: int, coarse_p: float = COAR
 def grammar_shape(category: str, rng: np.random.Generator, merge_rng: np.random.Generator,
                   held_out: tuple[str, ...] = (), required: tuple[str, ...] = (), merge: str = DEFAULT_MERGE,
                   coarse_p: float = COARSE_P):
-    """(part count drawn, parts generated, the merged RawShape): a grammar shape before processing."""
+    """(part count drawn, parts generated, the RawShape merged or cut to `merge`'s rule): a grammar shape
+    before processing."""
     if merge not in MERGES:
         raise ValueError(f"unknown merge {merge!r}; choose one of {', '.join(MERGES)}")
     raw, drawn = even_part_counts(category, rng, held_out, required, TWO_WAY_TRIES if merge == "two-way" else EVEN_TRIES)
@@ -76,7 +77,8 @@ def grammar_shape(category: str, rng: np.random.Generator, merge_rng: np.random.
 
 
 def grammar_part_counts(category: str, num: int, seed: int, merge: str = DEFAULT_MERGE) -> np.ndarray:
-    """(num, 3) int: part count drawn, generated and merged, of grammar shapes 0 .. num - 1 of split `seed`.
+    """(num, 3) int: part count drawn, generated, and after merging or cutting, of grammar shapes
+    0 .. num - 1 of split `seed`.
 
     The counts a split of `data generate` will have, without the cost of processing the shapes.
     """
@@ -91,7 +93,8 @@ def grammar_part_counts(category: str, num: int, seed: int, merge: str = DEFAULT
 
 EVEN_TRIES = 8  # compositional shapes drawn per record, the one nearest its drawn part count kept
 # two-way: after EVEN_TRIES, more draws while the nearest shape is still below its count, as cutting
-# cannot reach every count (lamps have few convex parts to cut); merging reaches any count above.
+# cannot reach every count (lamps have few convex parts to cut). Above its count a shape is merged
+# down instead (merge_parts with a target): nearer the count, though not always onto it.
 TWO_WAY_TRIES = 24
 
 

@@ -22,7 +22,9 @@ label, the pieces' label and how it cuts), so that fine shapes are as common as 
   the part between two cut planes: pieces are closed, they meet face to face, and together they
   fill the part exactly;
 - every copy of a template is cut alike, and pieces that are one shape moved (the middle boards of
-  a top, the sections of a pole) share one template, so equivalent parts stay equivalent;
+  a top, the sections of a pole) share one template, so equivalent parts stay equivalent (pieces
+  of different shapes with equal boxes and labels, such as the rounded end boards and the middle
+  ones, are equivalent too: the DGL convention goes by box and label, process.compute_geo_part_ids);
 - pieces keep real sizes: boards at least 5 cm wide, pole sections at least 20 cm long.
 
 Pure numpy / trimesh; no file I/O.
@@ -40,6 +42,7 @@ from .synthetic import RawPart, RawShape
 
 COARSE_P = 0.4  # share of shapes whose parts are merged at all (the `--coarse-p` knob)
 RULE_P = 0.75  # chance that each applicable rule is applied to a shape being merged
+FEWER_PIECES_P = 0.3  # chance that split_parts cuts a template into fewer, wider pieces than it could
 MIN_MERGED_PARTS = 2
 # metres: sampled surfaces closer than this touch. Parts overlap by a few mm, but a back post and
 # the leg under it meet inside the seat, up to ~2.5 cm apart, and a side frame joins them.
@@ -342,9 +345,9 @@ def split_parts(raw: RawShape, rng: np.random.Generator, target: int) -> RawShap
     """Cut parts of `raw` into pieces (module docstring) until it has `target` parts, or no cut is left.
 
     The cuts are tried in a random order, each template of a cut's label once; a template with m
-    copies cut into n pieces adds m (n - 1) parts, so n is the most that keeps the count at or below
-    the target (and the piece sizes real). Deterministic given rng. Returns `raw` itself when
-    nothing is cut.
+    copies cut into n pieces adds m (n - 1) parts, so n is at most what keeps the count at or below
+    the target (and the piece sizes real); with chance FEWER_PIECES_P it is drawn lower, down to 2.
+    Deterministic given rng. Returns `raw` itself when nothing is cut.
     """
     parts = list(raw.parts)
     if len(parts) >= target:
@@ -365,7 +368,7 @@ def split_parts(raw: RawShape, rng: np.random.Generator, target: int) -> RawShap
             n = min(cut.most, 1 + room, int(extents[axis] // cut.least))
             if n < 2:
                 continue
-            n = int(rng.integers(2, n + 1)) if rng.random() < 0.3 else n  # now and then fewer, wider pieces
+            n = int(rng.integers(2, n + 1)) if rng.random() < FEWER_PIECES_P else n
             pieces = cut_template(template, axis, n)
             keyed = {k: next_key + k for k, _, _ in pieces}
             next_key += len(keyed)
