@@ -114,9 +114,16 @@ def compute_contact_points(part_pcs: np.ndarray, part_poses: np.ndarray,
     P = part_pcs.shape[0]
     world = assembled_points(part_pcs.astype(np.float64), part_poses.astype(np.float64))
     trees = [cKDTree(w) for w in world]
+    # Two clouds are no nearer than the gap between their bounding boxes: pairs whose gap is clearly
+    # past the threshold are skipped unqueried (the same contacts; most pairs of a many-part shape).
+    lo, hi = world.min(axis=1), world.max(axis=1)
+    gap = np.maximum(0.0, np.maximum(lo[:, None] - hi[None], lo[None] - hi[:, None]))
+    near = (gap ** 2).sum(-1) < threshold * (1 + 1e-6)
     contacts = np.zeros((P, P, 4), dtype=np.float32)
     for i in range(P):
         for j in range(i + 1, P):
+            if not near[i, j]:
+                continue
             dist, idx = trees[j].query(world[i], k=1)
             a = int(np.argmin(dist))
             if dist[a] ** 2 < threshold:
