@@ -23,8 +23,9 @@ assemblies of every validation shape with FPC N 250 + C_F 50 and prints one row:
   from its place (shape units).
 
 The row is appended to --json (docs/results/quality.json by default), one per recipe and budget.
-A recipe is a set of TrainConfig overrides (RECIPES); "shipped" is the recipe of the shipped
-checkpoints.
+A recipe is a set of TrainConfig overrides (RECIPES). "shipped" is TrainConfig's defaults, the paper's
+EdgeConv net, as the first shipped checkpoints were trained; those shipped now are the part-attention
+net, the `attention` recipe, trained longer.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ ATTENTION_NET = replace(CPU_MODEL, net="attention")  # the part-attention net at
 
 # name -> (what it changes, TrainConfig overrides)
 RECIPES = {
-    "shipped": ("the shipped recipe", {}),
+    "shipped": ("TrainConfig's defaults: the paper's EdgeConv net", {}),
     "uniform_t": ("t ~ U(eps, 1) as the paper draws it (shipped: 70 % log-uniform in sigma)", {"log_std_frac": 0.0}),
     "all_small_sigma": ("every training time log-uniform in sigma", {"log_std_frac": 1.0}),
     "points_256": ("the encoder sees 256 points per part (shipped: 128)",
