@@ -96,6 +96,9 @@ def interruptible() -> Iterator[None]:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
             return
+        if _in_finaliser(frame):  # raised here, Interrupted would only be printed: send it again shortly
+            threading.Timer(0.01, os.kill, (owner, signum)).start()
+            return
         if seen:  # the second signal: clean-up is taking too long, or hangs
             remove_live_temporaries()
             os._exit(128 + seen[0])
@@ -109,6 +112,21 @@ def interruptible() -> Iterator[None]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+_FINALISER_FILES = ("weakref.py", "_weakrefset.py")  # where the standard library's weakref callbacks live
+
+
+def _in_finaliser(frame) -> bool:
+    """Whether `frame` runs inside a `__del__` or a weakref callback, where Python prints an exception
+    ("Exception ignored in ...") and carries on instead of raising it: a signal landing in one, as
+    a SIGTERM did once while a cache dropped an entry, would be lost."""
+    while frame is not None:
+        code = frame.f_code
+        if code.co_name == "__del__" or os.path.basename(code.co_filename) in _FINALISER_FILES:
+            return True
+        frame = frame.f_back
+    return False
 
 
 def exit_grace_s() -> float:

@@ -672,6 +672,28 @@ def test_an_interrupt_whose_clean_up_hangs_still_ends_the_command_within_the_gra
                                               "within 1.5 s and was cut short"]
 
 
+def test_a_signal_that_lands_in_a_finaliser_still_interrupts_the_command():
+    # Python only prints an exception raised in __del__ or a weakref callback: the handler sends the
+    # signal again once the finaliser has returned, instead of losing it.
+    code = ("import os, signal, sys, time\n"
+            "from scorepa_viz.signals import Interrupted, interruptible\n"
+            "class Finalised:\n"
+            "    def __del__(self):\n"
+            "        os.kill(os.getpid(), signal.SIGTERM)\n"
+            "        time.sleep(0.2)  # the handler runs in here\n"
+            "try:\n"
+            "    with interruptible():\n"
+            "        Finalised()\n"
+            "        time.sleep(10)\n"
+            "        sys.exit(3)  # the signal was lost\n"
+            "except Interrupted:\n"
+            "    sys.exit(143)\n")
+    start = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=40)
+    assert r.returncode == 143 and "Traceback" not in r.stderr, (r.returncode, r.stderr[-2000:])
+    assert time.perf_counter() - start < 8
+
+
 @pytest.mark.parametrize("signum, delay", [(signal.SIGINT, 0.0), (signal.SIGINT, 1.0), (signal.SIGTERM, 1.0)])
 @pytest.mark.slow
 def test_the_viewer_stops_on_a_signal_at_any_moment_with_one_line_and_130_or_143(signum, delay):
