@@ -377,7 +377,7 @@ def test_exported_replay_plays_in_chromium_without_python_behind_it(recorded, br
         httpd.shutdown()
 
 
-LATE_S = 30.0  # how late a replay's player may start on a loaded machine
+LATE_S = 60.0  # how late a replay's player may start on a loaded machine (30 s once fell short in a full CI run)
 
 
 def _player_position(page) -> tuple[float, float]:
