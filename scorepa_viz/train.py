@@ -29,7 +29,7 @@ from .atomic import OutputError, atomic_path, check_output_path, write_text
 from .baselines import BGlobal, BGlobalConfig, bglobal_loss
 from .checkpoint import load_checkpoint, save_checkpoint
 from .data.dataset import Batch, collate, stretch_shapes
-from .data.generate import generate_records
+from .data.generate import Merge, generate_records
 from .data.h5format import ShapeFile
 from .data.process import ShapeRecord
 from .geometry import pose6_to_pose7
@@ -99,7 +99,7 @@ class TrainConfig:
     val_generator: Literal["grammar", "families"] = "grammar"
     # How the grammar's validation shapes are merged (data.generate.MERGES), pinned here rather than
     # taken from `data generate`'s default, so that a change of that default leaves the curve comparable.
-    val_merge: Literal["two-way", "to-count", "v4"] = "two-way"
+    val_merge: Merge = "two-way"
     save_every: int = 250  # steps between saves of the resumable state (last.pt)
     resume: bool = False  # go on from the run directory's last.pt
     # Start from the weights of a checkpoint (e.g. checkpoints/chair.safetensors) with a fresh optimiser

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from ..atomic import check_output_path
 from ..constants import Category
 from .dgl import iter_dgl_split, read_shape_ids
-from .generate import DEFAULT_MERGE, generate_parallel, usable_workers
+from .generate import DEFAULT_MERGE, Merge, generate_parallel, usable_workers
 from .h5format import ShapeFile, write_shapes
 from .mesh_import import import_mesh_files, unit_scale
 from .preview import render_grid
@@ -44,7 +44,7 @@ class GenerateConfig:
     generator: Literal["grammar", "families"] = "grammar"  # grammar: slots combined freely (split v4 on); families: the templates of splits v1-v3.
     hold_out: tuple[str, ...] = ()  # grammar options never drawn, e.g. support=pedestal back=ladder (a leave-one-out check's training set).
     require: tuple[str, ...] = ()  # grammar options every shape has (that check's test set).
-    merge: Literal["two-way", "to-count", "v4"] | None = None  # grammar (default two-way): two-way merges a shape down to its drawn part count (uniform on 2-20) and cuts one below it into pieces (boards, pole sections) up to it; to-count only merges (the training data of 2026-12-24); v4 overshoots, as test splits v4 were made.
+    merge: Merge | None = None  # grammar (default two-way): two-way merges a shape down to its drawn part count (uniform on 2-20) and cuts one below it into pieces (boards, pole sections) up to it; to-count only merges (the training data of 2026-12-24); v4 overshoots, as test splits v4 were made.
     exclude_families: tuple[str, ...] = ()  # families generator: leave these families out (e.g. shell folding).
     only_families: tuple[str, ...] = ()  # families generator: only these families.
 

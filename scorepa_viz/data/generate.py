@@ -7,7 +7,7 @@ import multiprocessing as mp
 import os
 import signal
 from functools import partial
-from typing import Iterable, Iterator
+from typing import Iterable, Iterator, Literal, get_args
 
 import numpy as np
 
@@ -21,7 +21,8 @@ def shape_seed(seed: int, index: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, index])
 
 
-MERGES = ("two-way", "to-count", "v4")  # how the grammar brings a shape to its drawn part count (generate_record)
+Merge = Literal["two-way", "to-count", "v4"]  # how the grammar brings a shape to its drawn part count (generate_record)
+MERGES: tuple[str, ...] = get_args(Merge)
 DEFAULT_MERGE = MERGES[0]
 
 
