@@ -9,7 +9,9 @@ For each held-out tag (e.g. support=pedestal), in runs/generalisation/<category>
    All three are merged `--merge to-count`, as the first rows were, so that rows stay comparable;
 3. train the shipped checkpoints' recipe (the part-attention net, `--net edgeconv` for the paper's)
    for a fixed wall-time budget (--minutes), resumable: a second run of this command goes on from
-   the saved state instead of starting again;
+   the saved state instead of starting again. `--stretch S` trains with each shape stretched per
+   world axis by exp(U(-S, S)) (run folder run_stretch<S>, beside the unstretched run, on the same
+   three files), to see whether the augmentation carries over to the held-out option;
 4. evaluate both test splits (FPC N 250 + C_F 50, K --samples, our protocol) and print one row:
    seen and held-out best-of-K PA, their ratio (the target is >= 0.75), and the share of samples
    with every part placed. The rows are appended to --json.
@@ -58,16 +60,18 @@ def one(args, tag: str) -> dict:
     seen = split(args.category, folder / "test_seen.h5", args.test_shapes, TEST_SPLIT_SEED, hold_out=(tag,), name="test")
     held = split(args.category, folder / "test_held_out.h5", args.test_shapes, TEST_SPLIT_SEED, require=(tag,),
                  name="test")
-    run = folder / "run"
+    suffix = f"_stretch{args.stretch:g}" if args.stretch else ""
+    run = folder / f"run{suffix}"
     cfg = TrainConfig(category=args.category, data=str(train_file), out=str(run), steps=10**6,
                       time_budget_min=args.minutes, resume=(run / "last.pt").exists(), threads=2,
-                      score_net=replace(CPU_MODEL, net=args.net))
+                      score_net=replace(CPU_MODEL, net=args.net), stretch=args.stretch)
     start = time.perf_counter()
     checkpoint = run_training(cfg) if not cfg.resume else train(cfg)
     minutes = (time.perf_counter() - start) / 60
-    a = evaluate(args.category, checkpoint, seen, args.samples, folder / "seen.json")
-    b = evaluate(args.category, checkpoint, held, args.samples, folder / "held_out.json")
-    row = {"category": args.category, "held_out": tag, "net": args.net, "minutes": round(minutes, 1),
+    a = evaluate(args.category, checkpoint, seen, args.samples, folder / f"seen{suffix}.json")
+    b = evaluate(args.category, checkpoint, held, args.samples, folder / f"held_out{suffix}.json")
+    row = {"category": args.category, "held_out": tag, "net": args.net, "stretch": args.stretch,
+           "minutes": round(minutes, 1),
            "train_shapes": args.train_shapes, "test_shapes": args.test_shapes, "samples": args.samples,
            "seen_pa": a["pa"], "held_out_pa": b["pa"], "ratio": round(b["pa"] / max(a["pa"], 1e-9), 3),
            "seen_success": a.get("success"), "held_out_success": b.get("success"),
@@ -77,12 +81,19 @@ def one(args, tag: str) -> dict:
     return row
 
 
+def row_key(row: dict) -> tuple:
+    """What makes two rows the same measurement: a new one replaces the old (rows before --stretch have none)."""
+    return row["category"], row["held_out"], row["net"], row.get("stretch", 0.0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--category", default="chair", choices=("chair", "table", "lamp"))
     ap.add_argument("--hold-out", nargs="+", required=True, help="grammar tags, one run each (e.g. support=pedestal)")
     ap.add_argument("--minutes", type=float, default=20.0, help="training wall time per held-out tag")
     ap.add_argument("--net", default="attention", choices=("attention", "edgeconv"), help="the score net trained")
+    ap.add_argument("--stretch", type=float, default=0.0,
+                    help="training-time stretch per world axis, exp(U(-S, S)); 0 is off (the rows before)")
     ap.add_argument("--train-shapes", type=int, default=3000)
     ap.add_argument("--test-shapes", type=int, default=48)
     ap.add_argument("--samples", type=int, default=4)
@@ -91,7 +102,7 @@ def main() -> None:
     rows = [one(args, tag) for tag in args.hold_out]
     path = Path(args.json)
     kept = json.loads(path.read_text())["rows"] if path.exists() else []
-    kept = [r for r in kept if (r["category"], r["held_out"]) not in {(x["category"], x["held_out"]) for x in rows}]
+    kept = [r for r in kept if row_key(r) not in {row_key(x) for x in rows}]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"rows": kept + rows}, indent=2) + "\n")
     print(f"wrote {path}")
