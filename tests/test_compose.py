@@ -6,24 +6,17 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
-import torch
 
 from scorepa_viz.cli import main
 from scorepa_viz.data import generate
 from scorepa_viz.data.generate import generate_record
 from scorepa_viz.data.h5format import ShapeFile
+from scorepa_viz.data.process import assembled_points
 from scorepa_viz.data.synthetic import CATEGORIES, GRAMMARS, compose_raw_shape, grammar_tags
 from scorepa_viz.data.synthetic.compose import Plan
 from scorepa_viz import paths
-from scorepa_viz.geometry import apply_pose7
 
 from test_synthetic import _assembled, _contact_components
-
-
-def _placed(record) -> np.ndarray:
-    """The record's part points moved by its poses: (P, N, 3) float64, the assembled shape."""
-    poses = torch.as_tensor(record.part_poses, dtype=torch.float64)
-    return apply_pose7(poses, torch.as_tensor(record.part_pcs, dtype=torch.float64)).numpy()
 
 TAGS = [(c, t) for c in CATEGORIES for t in grammar_tags(c)]
 SHAPES_PER_TAG = 3
@@ -109,7 +102,8 @@ def test_merge_v4_still_makes_the_committed_v4_test_split(category):
         # The assembled points are the same, point for point. The canonical frame of a merged part (its
         # oriented box) is not: on a machine with other SIMD, a lamp's merged head came out in another
         # of its near-equal boxes, so the part's points and pose both differ while the part does not.
-        assert np.allclose(_placed(made), _placed(kept), rtol=0, atol=1e-6)
+        placed = [assembled_points(r.part_pcs.astype(np.float64), r.part_poses.astype(np.float64)) for r in (made, kept)]
+        assert np.allclose(*placed, rtol=0, atol=1e-6)
 
 
 def _counts(category, merge, num=60):
