@@ -102,7 +102,8 @@ def test_merge_v4_still_makes_the_committed_v4_test_split(category):
         # The assembled points are the same, point for point. The canonical frame of a merged part (its
         # oriented box) is not: on a machine with other SIMD, a lamp's merged head came out in another
         # of its near-equal boxes, so the part's points and pose both differ while the part does not.
-        placed = [assembled_points(r.part_pcs.astype(np.float64), r.part_poses.astype(np.float64)) for r in (made, kept)]
+        placed = [assembled_points(r.part_pcs.astype(np.float64), r.part_poses.astype(np.float64))
+                  for r in (made, kept)]
         assert np.allclose(*placed, rtol=0, atol=1e-6)
 
 
