@@ -3,13 +3,14 @@
     python scripts/release_checkpoint.py --category chair --run runs/long/chair_attention5 \
         --eval docs/results/chair_table1.json --eval-command "scorepa-viz eval ..." \
         --train-command "scorepa-viz train ..." --data-command "scorepa-viz data generate ..." \
-        --data-note "what the data was" [--snr 0.2] [--dry-run]
+        --data-note "what the data was" [--dry-run]
 
 The run's own JSON (config, steps, wall time, validation) becomes checkpoints/C.json. From the old
 checkpoint JSON it carries over the training history (one entry appended for this run), the total
 wall time (this run's added), and the old release's steps, net, snr and v3 evaluation, nested under
-training.previous_release. The evaluation block is rebuilt from the eval JSON (Table 1 form). The
-run's weights are copied over checkpoints/C.safetensors. --dry-run prints the JSON and writes nothing.
+training.previous_release. The evaluation block is rebuilt from the eval JSON (Table 1 form), its r
+from the sampler the eval ran. The run's weights are copied over checkpoints/C.safetensors. --dry-run
+prints the JSON and writes nothing.
 """
 
 import argparse
@@ -32,13 +33,18 @@ def evaluation_rows(results: list[dict]) -> list[dict]:
     return rows
 
 
+def total_wall_time_s(training: dict) -> float:
+    """Training minutes of every run behind a checkpoint, in seconds (a first release has one run)."""
+    return training.get("total_wall_time_s", training["wall_time_s"])
+
+
 def previous_release(old: dict) -> dict:
     training, evaluation = old["training"], old.get("evaluation", {})
     ours = [r for r in evaluation.get("rows", []) if r.get("protocol") == "ours"]
     entry = {
         "net": training["config"]["score_net"]["net"],
         "steps": training["steps"],
-        "total_wall_time_s": training.get("total_wall_time_s", training["wall_time_s"]),
+        "total_wall_time_s": total_wall_time_s(training),
         "snr": evaluation.get("snr"),
     }
     if ours:
@@ -63,15 +69,14 @@ def release(old: dict, new: dict, results: dict, args: argparse.Namespace) -> di
         "command": args.train_command,
     }
     old_training = old["training"]
-    old_total = old_training.get("total_wall_time_s", old_training["wall_time_s"])
     training["history"] = [*old_training.get("history", []), entry]
-    training["total_wall_time_s"] = round(old_total + training["wall_time_s"], 1)
+    training["total_wall_time_s"] = round(total_wall_time_s(old_training) + training["wall_time_s"], 1)
     training["previous_release"] = previous_release(old)
     new["evaluation"] = {
         "command": args.eval_command,
         "data": args.eval_data,
         "method": results["results"][0]["method"],
-        "snr": args.snr,
+        "snr": results["results"][0]["sampler"]["snr"],
         "rows": evaluation_rows(results["results"]),
     }
     return new
@@ -89,7 +94,6 @@ def main(argv: list[str]) -> int:
     p.add_argument("--data-note", required=True)
     p.add_argument("--init-note", default="checkpoints/C.safetensors of the previous release (the runs above)")
     p.add_argument("--precision", default="fp32")
-    p.add_argument("--snr", type=float, default=0.2)
     p.add_argument("--checkpoints", type=Path, default=Path("checkpoints"))
     p.add_argument("--dry-run", action="store_true")
     args = p.parse_args(argv)
