@@ -88,6 +88,13 @@ PAPER_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.12}
 # 70.8 / 63.2, success 34 against 21 / 30 / 25 %).
 TUNED_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.2}
 
+# Named settings, one click each in the viewer. "paper": the paper's N 250 + C_F 50 (FPC-300), K 4
+# of a 10-part chair in about a second. "quality": N 500, twice the time; on test split v3 (K 10, the
+# shipped chair of 2026-12-24) it placed every part in 54.5 % of the samples against 45.7 %, and in
+# 29.7 % against 20.3 % of those of 10+ part chairs (docs/results.md, "More sampler steps").
+PRESETS: dict[str, dict] = {"paper": {}, "quality": {"steps": 500}}
+CUSTOM = "custom"  # what the viewer's preset read-out says when the knobs match no preset
+
 
 @dataclass(frozen=True)
 class SamplerConfig:
@@ -122,6 +129,17 @@ class SamplerConfig:
         if category not in table:
             raise ValueError(f"unknown category {category!r}; choose one of {', '.join(table)}")
         return cls(**{"snr": table[category], **overrides})
+
+    @classmethod
+    def preset(cls, category: str, name: str) -> "SamplerConfig":
+        """The category's defaults with preset `name`'s knobs (PRESETS)."""
+        if name not in PRESETS:
+            raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+        return cls.for_category(category, **PRESETS[name])
+
+    def preset_name(self, category: str) -> str:
+        """The name of the preset this config is for `category`, or CUSTOM when it is none of them."""
+        return next((name for name in PRESETS if self == SamplerConfig.preset(category, name)), CUSTOM)
 
     def num_updates(self) -> int:
         """How many Step records the sampler yields."""

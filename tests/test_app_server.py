@@ -259,6 +259,22 @@ def test_a_new_shape_cancels_the_run_and_clears_the_samples(session):
     assert session.shape.index == 2 and session.recordings == [] and session.stage.lanes == []
 
 
+def test_the_preset_sets_the_knobs_and_follows_them_when_a_knob_moves(session):
+    p = session.panels
+    assert p.gui_preset.value == "paper" and set(p.gui_preset.options) == {"paper", "quality", "custom"}
+    p.gui_preset.value = "quality"
+    assert p.sampler_config() == SamplerConfig.for_category("chair", steps=500)
+    assert any(title == "Preset: quality" for title, _ in session.notices)
+    p.gui_snr.value = 0.3  # a knob moved off the preset: the dropdown says so
+    assert p.gui_preset.value == "custom"
+    p.gui_preset.value = "custom"  # picking custom leaves the knobs as they are
+    assert p.sampler_config().snr == pytest.approx(0.3) and p.sampler_config().steps == 500
+    p.gui_snr.value = SamplerConfig.for_category("chair").snr  # back on the quality preset's knobs
+    assert p.gui_preset.value == "quality"
+    click(p.gui_reset)
+    assert p.gui_preset.value == "paper" and p.sampler_config() == SamplerConfig.for_category("chair")
+
+
 def test_out_of_range_typed_numbers_are_clamped_and_notified(session):
     session.panels.gui_steps.value = 100000
     assert session.panels.gui_steps.value == 2000

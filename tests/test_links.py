@@ -65,6 +65,19 @@ def test_an_autostart_state_opens_the_shape_and_runs_it_on_a_server_session():
         server.stop()
 
 
+def test_a_link_to_the_quality_knobs_names_that_preset():
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    session = Session(server, tiny_resources())
+    try:
+        Links(session, LinkState(sampler={"steps": 500}), read_url=False)
+        assert session.panels.gui_steps.value == 500 and session.panels.gui_preset.value == "quality"
+        Links(session, LinkState(sampler={"steps": 741}), read_url=False)
+        assert session.panels.gui_preset.value == "custom"
+    finally:
+        session.close()
+        server.stop()
+
+
 @pytest.mark.slow
 def test_a_link_opened_in_the_browser_starts_that_run_and_copy_link_gives_it_back(browser):
     start = LinkState(shape=1, samples=2, sampler={"final_corrector_steps": 2})  # as the CLI would pass

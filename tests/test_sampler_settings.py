@@ -13,7 +13,7 @@ from scorepa_viz.app.controls.layout import knob
 from scorepa_viz.app.capture.headless import RecordConfig
 from scorepa_viz.app.server import ViewConfig
 from scorepa_viz.configs import sampler_config
-from scorepa_viz.sampler_settings import PAPER_SNR, SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
+from scorepa_viz.sampler_settings import CUSTOM, PAPER_SNR, SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
 from fixtures import tiny_resources
 
 FIELDS = [f.name for f in fields(SamplerConfig)]
@@ -51,6 +51,19 @@ def test_for_category_holds_the_paper_and_the_tuned_snr():
     assert SamplerConfig.for_category("table", steps=9) == SamplerConfig(steps=9, snr=TUNED_SNR["table"])
     with pytest.raises(ValueError, match="category"):
         SamplerConfig.for_category("sofa")
+
+
+def test_presets_set_their_knobs_and_a_config_names_its_preset():
+    quality = SamplerConfig.preset("lamp", "quality")
+    assert quality == SamplerConfig.for_category("lamp", steps=500)
+    assert SamplerConfig.preset("chair", "paper") == SamplerConfig.for_category("chair")
+    assert quality.preset_name("lamp") == "quality"
+    assert SamplerConfig.for_category("chair").preset_name("chair") == "paper"
+    assert SamplerConfig.for_category("chair", steps=499).preset_name("chair") == CUSTOM
+    # r is the category's: the chair's quality preset is not a lamp's with another r
+    assert SamplerConfig.for_category("chair", steps=500, snr=0.3).preset_name("chair") == CUSTOM
+    with pytest.raises(ValueError, match="unknown preset 'fast'; choose one of paper, quality"):
+        SamplerConfig.preset("chair", "fast")
 
 
 def test_every_field_has_a_gui_control_with_its_label_and_default():

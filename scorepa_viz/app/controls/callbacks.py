@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 
 
+from ...sampler_settings import CUSTOM, SamplerConfig
 from .layout import knob
 
 # Between the two halves of `show_numbers_again`: long enough that the browser applies them as two
@@ -68,18 +69,33 @@ def _wire_sampler(session, unless_quiet) -> None:
         if session.sampling:
             session.sample()
 
+    def on_knob() -> None:
+        p.show_preset(session.set_quietly)
+        restart_if_sampling()
+
     for key, handle in p.number_handles().items():
         def on_number(_, key=key, handle=handle) -> None:
             if not session.is_quiet():
                 clamped(session, key, handle)
-                restart_if_sampling()
+                on_knob()
 
         handle.on_update(on_number)
 
     for name, handle in p.sampler_handles.items():
         if knob(name).choices:
-            handle.on_update(unless_quiet(restart_if_sampling))
+            handle.on_update(unless_quiet(on_knob))
     p.gui_compare.on_update(unless_quiet(restart_if_sampling))
+
+    def on_preset() -> None:
+        name = p.gui_preset.value
+        if name == CUSTOM:  # not a setting of its own: the knobs stay as they are
+            p.show_preset(session.set_quietly)
+            return
+        p.show_config(SamplerConfig.preset(session.res.category, name), session.set_quietly)
+        session.notify(f"Preset: {name}", "The sampler knobs are set; press Sample to run them.")
+        restart_if_sampling()
+
+    p.gui_preset.on_update(unless_quiet(on_preset))
 
     def on_reset(_) -> None:
         p.show_config(session.res.initial_config(), session.set_quietly)

@@ -13,7 +13,7 @@ import viser
 
 from ...constants import MAX_SAMPLES
 from ...metrics import CA_THRESHOLD, PA_THRESHOLD, QDS_TAU
-from ...sampler_settings import SAMPLER_KNOBS, Knob, SamplerConfig
+from ...sampler_settings import CUSTOM, PRESETS, SAMPLER_KNOBS, Knob, SamplerConfig
 from ..pacing import PACES
 from .log_slider import LogSlider
 
@@ -83,6 +83,7 @@ class Panels:
     def __init__(self, gui: viser.GuiApi, *, category: str, n_shapes: int, model_label: str,
                  defaults: SamplerConfig, k: int, has_meshes: bool, has_bglobal: bool, part_counts=(),
                  categories: tuple[str, ...] = ()):
+        self.category = category  # whose r the presets use (SamplerConfig.preset)
         self.gui_header = gui.add_markdown(f"**Score-PA part assembly** · {category} · {n_shapes} test shapes\n\n{model_label}")
         # Sample and its status first: they must be in view on a laptop screen without scrolling.
         self.gui_sample = gui.add_button("Sample", color="blue", icon=viser.Icon.PLAYER_PLAY,
@@ -93,7 +94,7 @@ class Panels:
 
         self._shape_folder(gui, category, tuple(categories) or (category,), n_shapes, has_meshes, has_bglobal,
                            list(part_counts))
-        self._sampler_folder(gui, defaults, k)
+        self._sampler_folder(gui, defaults, k, category)
         self._progress_folder(gui)
         self._timeline_folder(gui)
         self._record_folder(gui)
@@ -124,8 +125,12 @@ class Panels:
                                                 hint="The deterministic B-Global baseline's single answer, right of the samples")
             self.gui_frame_camera = gui.add_button("Frame all")
 
-    def _sampler_folder(self, gui: viser.GuiApi, defaults: SamplerConfig, k: int) -> None:
+    def _sampler_folder(self, gui: viser.GuiApi, defaults: SamplerConfig, k: int, category: str) -> None:
         with gui.add_folder("Sampler"):
+            self.gui_preset = gui.add_dropdown(
+                "Preset", (*PRESETS, CUSTOM), initial_value=defaults.preset_name(category),
+                hint="paper: N 250 + C_F 50, K 4 in about a second. quality: N 500, twice the time, more samples "
+                     "with every part placed. custom: the knobs below match neither")
             # One control per SamplerConfig field, named gui_<field> (gui_sampler, gui_steps, ...).
             self.sampler_handles: dict[str, viser.GuiInputHandle] = {}
             for name in sampler_fields():
@@ -270,6 +275,16 @@ class Panels:
         gui.configure_theme(control_width="large" if on else "medium")
 
     def show_config(self, config: SamplerConfig, set_value) -> None:
-        """Show `config` in the controls; `set_value(handle, value)` assigns without running callbacks."""
+        """Show `config` in the controls, its preset's name too; `set_value(handle, value)` assigns without
+        running callbacks."""
         for name, handle in self.sampler_handles.items():
             set_value(handle, getattr(config, name))
+        set_value(self.gui_preset, config.preset_name(self.category))
+
+    def show_preset(self, set_value) -> None:
+        """Name in the Preset dropdown the preset the knobs now match, or custom."""
+        try:
+            name = self.sampler_config().preset_name(self.category)
+        except ValueError:  # knobs that make no valid config (eps past t0) are no preset
+            name = CUSTOM
+        set_value(self.gui_preset, name)
