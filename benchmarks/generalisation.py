@@ -11,7 +11,10 @@ For each held-out tag (e.g. support=pedestal), in runs/generalisation/<category>
    for a fixed wall-time budget (--minutes), resumable: a second run of this command goes on from
    the saved state instead of starting again. `--stretch S` trains with each shape stretched per
    world axis by exp(U(-S, S)) (run folder run_stretch<S>, beside the unstretched run, on the same
-   three files), to see whether the augmentation carries over to the held-out option;
+   three files), to see whether the augmentation carries over to the held-out option. `--steps N`
+   trains exactly N steps instead (its cosine over the steps, run folder run_<N>steps): a slower
+   machine's row then compares with the 15-minute rows of a faster one by steps (they trained
+   3600-4750), not by minutes;
 4. evaluate both test splits (FPC N 250 + C_F 50, K --samples, our protocol) and print one row:
    seen and held-out best-of-K PA, their ratio (the target is >= 0.75), and the share of samples
    with every part placed. The rows are appended to --json.
@@ -61,9 +64,11 @@ def one(args, tag: str) -> dict:
     held = split(args.category, folder / "test_held_out.h5", args.test_shapes, TEST_SPLIT_SEED, require=(tag,),
                  name="test")
     suffix = f"_stretch{args.stretch:g}" if args.stretch else ""
-    run = folder / f"run{suffix}"
-    cfg = TrainConfig(category=args.category, data=str(train_file), out=str(run), steps=10**6,
-                      time_budget_min=args.minutes, resume=(run / "last.pt").exists(), threads=2,
+    run = folder / (f"run{suffix}" if args.steps is None else f"run_{args.steps}steps{suffix}")
+    budget = {"steps": 10**6, "time_budget_min": args.minutes} if args.steps is None else \
+        {"steps": args.steps, "time_budget_min": None}
+    cfg = TrainConfig(category=args.category, data=str(train_file), out=str(run), **budget,
+                      resume=(run / "last.pt").exists(), threads=2,
                       score_net=replace(CPU_MODEL, net=args.net), stretch=args.stretch)
     start = time.perf_counter()
     checkpoint = run_training(cfg) if not cfg.resume else train(cfg)
@@ -71,7 +76,8 @@ def one(args, tag: str) -> dict:
     a = evaluate(args.category, checkpoint, seen, args.samples, folder / f"seen{suffix}.json")
     b = evaluate(args.category, checkpoint, held, args.samples, folder / f"held_out{suffix}.json")
     row = {"category": args.category, "held_out": tag, "net": args.net, "stretch": args.stretch,
-           "minutes": round(minutes, 1),
+           "minutes": round(minutes, 1), "steps": trained_steps(run),
+           **({} if args.steps is None else {"fixed_steps": args.steps}),
            "train_shapes": args.train_shapes, "test_shapes": args.test_shapes, "samples": args.samples,
            "seen_pa": a["pa"], "held_out_pa": b["pa"], "ratio": round(b["pa"] / max(a["pa"], 1e-9), 3),
            "seen_success": a.get("success"), "held_out_success": b.get("success"),
@@ -81,9 +87,15 @@ def one(args, tag: str) -> dict:
     return row
 
 
+def trained_steps(run: Path) -> int:
+    """The last step the run's log records."""
+    lines = [x for x in (run / "log.jsonl").read_text().splitlines() if x.strip()]
+    return int(json.loads(lines[-1])["step"])
+
+
 def row_key(row: dict) -> tuple:
     """What makes two rows the same measurement: a new one replaces the old (rows before --stretch have none)."""
-    return row["category"], row["held_out"], row["net"], row.get("stretch", 0.0)
+    return row["category"], row["held_out"], row["net"], row.get("stretch", 0.0), row.get("fixed_steps")
 
 
 def main() -> None:
@@ -91,6 +103,7 @@ def main() -> None:
     ap.add_argument("--category", default="chair", choices=("chair", "table", "lamp"))
     ap.add_argument("--hold-out", nargs="+", required=True, help="grammar tags, one run each (e.g. support=pedestal)")
     ap.add_argument("--minutes", type=float, default=20.0, help="training wall time per held-out tag")
+    ap.add_argument("--steps", type=int, default=None, help="train exactly this many steps instead of --minutes")
     ap.add_argument("--net", default="attention", choices=("attention", "edgeconv"), help="the score net trained")
     ap.add_argument("--stretch", type=float, default=0.0,
                     help="training-time stretch per world axis, exp(U(-S, S)); 0 is off (the rows before)")
@@ -99,6 +112,8 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--json", default=str(REPO_ROOT / "docs" / "results" / "generalisation.json"))
     args = ap.parse_args()
+    if args.steps is not None and args.steps < 1:
+        ap.error(f"--steps must be >= 1, got {args.steps}")
     rows = [one(args, tag) for tag in args.hold_out]
     path = Path(args.json)
     kept = json.loads(path.read_text())["rows"] if path.exists() else []
