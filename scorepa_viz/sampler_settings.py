@@ -88,11 +88,12 @@ PAPER_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.12}
 # 70.8 / 63.2, success 34 against 21 / 30 / 25 %).
 TUNED_SNR = {"chair": 0.2, "table": 0.2, "lamp": 0.2}
 
-# Named settings, one click each in the viewer. "paper": the paper's N 250 + C_F 50 (FPC-300), K 4
-# of a 10-part chair in about a second. "quality": N 500, twice the time; on test split v3 (K 10, the
-# shipped checkpoints) it placed every part in 54.5 / 75.8 / 46.1 % of the chair / table / lamp
-# samples against 45.7 / 68.7 / 39.8 % (docs/results.md, "More sampler steps on test split v3").
-PRESETS: dict[str, dict] = {"paper": {}, "quality": {"steps": 500}}
+# Named settings, one click each in the viewer. "default": the paper's N 250 + C_F 50 (FPC-300),
+# r tuned per category; K 4 of a 10-part chair in about a second. "quality": N 500, twice the time;
+# on test split v3 (K 10, the shipped checkpoints) it placed every part in 54.5 / 75.8 / 46.1 % of the
+# chair / table / lamp samples against 45.7 / 68.7 / 39.8 % (docs/results.md, "More sampler steps on
+# test split v3").
+PRESETS: dict[str, dict] = {"default": {}, "quality": {"steps": 500}}
 CUSTOM = "custom"  # what the viewer's preset read-out says when the knobs match no preset
 
 

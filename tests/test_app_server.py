@@ -261,7 +261,7 @@ def test_a_new_shape_cancels_the_run_and_clears_the_samples(session):
 
 def test_the_preset_sets_the_knobs_and_follows_them_when_a_knob_moves(session):
     p = session.panels
-    assert p.gui_preset.value == "paper" and set(p.gui_preset.options) == {"paper", "quality", "custom"}
+    assert p.gui_preset.value == "default" and set(p.gui_preset.options) == {"default", "quality", "custom"}
     p.gui_preset.value = "quality"
     assert p.sampler_config() == SamplerConfig.for_category("chair", steps=500)
     assert any(title == "Preset: quality" for title, _ in session.notices)
@@ -272,7 +272,7 @@ def test_the_preset_sets_the_knobs_and_follows_them_when_a_knob_moves(session):
     p.gui_snr.value = SamplerConfig.for_category("chair").snr  # back on the quality preset's knobs
     assert p.gui_preset.value == "quality"
     click(p.gui_reset)
-    assert p.gui_preset.value == "paper" and p.sampler_config() == SamplerConfig.for_category("chair")
+    assert p.gui_preset.value == "default" and p.sampler_config() == SamplerConfig.for_category("chair")
 
 
 def test_out_of_range_typed_numbers_are_clamped_and_notified(session):

@@ -56,13 +56,13 @@ def test_for_category_holds_the_paper_and_the_tuned_snr():
 def test_presets_set_their_knobs_and_a_config_names_its_preset():
     quality = SamplerConfig.preset("lamp", "quality")
     assert quality == SamplerConfig.for_category("lamp", steps=500)
-    assert SamplerConfig.preset("chair", "paper") == SamplerConfig.for_category("chair")
+    assert SamplerConfig.preset("chair", "default") == SamplerConfig.for_category("chair")
     assert quality.preset_name("lamp") == "quality"
-    assert SamplerConfig.for_category("chair").preset_name("chair") == "paper"
+    assert SamplerConfig.for_category("chair").preset_name("chair") == "default"
     assert SamplerConfig.for_category("chair", steps=499).preset_name("chair") == CUSTOM
     # r is the category's: the chair's quality preset is not a lamp's with another r
     assert SamplerConfig.for_category("chair", steps=500, snr=0.3).preset_name("chair") == CUSTOM
-    with pytest.raises(ValueError, match="unknown preset 'fast'; choose one of paper, quality"):
+    with pytest.raises(ValueError, match="unknown preset 'fast'; choose one of default, quality"):
         SamplerConfig.preset("chair", "fast")
 
 

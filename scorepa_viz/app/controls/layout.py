@@ -129,8 +129,8 @@ class Panels:
         with gui.add_folder("Sampler"):
             self.gui_preset = gui.add_dropdown(
                 "Preset", (*PRESETS, CUSTOM), initial_value=defaults.preset_name(category),
-                hint="paper: N 250 + C_F 50, K 4 in about a second. quality: N 500, twice the time, more samples "
-                     "with every part placed. custom: the knobs below match neither")
+                hint="default: the paper's N 250 + C_F 50, K 4 in about a second. quality: N 500, twice the "
+                     "time, more samples with every part placed. custom: the knobs below match neither")
             # One control per SamplerConfig field, named gui_<field> (gui_sampler, gui_steps, ...).
             self.sampler_handles: dict[str, viser.GuiInputHandle] = {}
             for name in sampler_fields():
