@@ -38,7 +38,7 @@ from scorepa_viz.configs import Source
 from scorepa_viz.data.commands import GenerateConfig, generate_file
 from scorepa_viz.evaluate import EvalConfig, run_evaluation
 from scorepa_viz.paths import REPO_ROOT, TEST_SPLIT_SEED
-from scorepa_viz.train import CPU_MODEL, TrainConfig, run_training, train
+from scorepa_viz.train import CPU_MODEL, TrainConfig, read_log, run_training, train
 
 ROOT = REPO_ROOT / "runs" / "generalisation"
 
@@ -76,7 +76,7 @@ def one(args, tag: str) -> dict:
     a = evaluate(args.category, checkpoint, seen, args.samples, folder / f"seen{suffix}.json")
     b = evaluate(args.category, checkpoint, held, args.samples, folder / f"held_out{suffix}.json")
     row = {"category": args.category, "held_out": tag, "net": args.net, "stretch": args.stretch,
-           "minutes": round(minutes, 1), "steps": trained_steps(run),
+           "minutes": round(minutes, 1), "steps": read_log(run / "log.jsonl")[-1]["step"],
            **({} if args.steps is None else {"fixed_steps": args.steps}),
            "train_shapes": args.train_shapes, "test_shapes": args.test_shapes, "samples": args.samples,
            "seen_pa": a["pa"], "held_out_pa": b["pa"], "ratio": round(b["pa"] / max(a["pa"], 1e-9), 3),
@@ -85,12 +85,6 @@ def one(args, tag: str) -> dict:
     print(f"{tag}: seen PA {row['seen_pa']:.1f}, held-out PA {row['held_out_pa']:.1f} (x{row['ratio']:.2f}); "
           f"samples whole {row['seen_success']}% / {row['held_out_success']}%", flush=True)
     return row
-
-
-def trained_steps(run: Path) -> int:
-    """The last step the run's log records."""
-    lines = [x for x in (run / "log.jsonl").read_text().splitlines() if x.strip()]
-    return int(json.loads(lines[-1])["step"])
 
 
 def row_key(row: dict) -> tuple:

@@ -48,7 +48,7 @@ from scorepa_viz.geometry import pose6_to_pose7
 from scorepa_viz.metrics import assembly_metrics, failure_modes
 from scorepa_viz.paths import REPO_ROOT
 from scorepa_viz.sampler_settings import SamplerConfig
-from scorepa_viz.train import CPU_MODEL, OptimConfig, TrainConfig, run_training
+from scorepa_viz.train import CPU_MODEL, OptimConfig, TrainConfig, read_log, run_training
 
 ROOT = REPO_ROOT / "runs" / "quality"
 VAL_SEED = 4242
@@ -140,7 +140,7 @@ def score(args, checkpoint: Path, val_file: Path) -> dict:
 
 
 def curve(run: Path) -> dict:
-    lines = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines() if x.strip()]
+    lines = read_log(run / "log.jsonl")
     losses = [r["loss"] for r in lines]
     third = max(len(losses) // 10, 1)
     return {"steps": lines[-1]["step"], "seconds": lines[-1]["elapsed_s"],

@@ -569,6 +569,11 @@ def _cut_log(path: Path, step: int) -> None:
     write_text(path, "".join(line + "\n" for line in keep))
 
 
+def read_log(path: Path) -> list[dict]:
+    """The records of a run's log.jsonl, one per logged step, oldest first."""
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+
+
 def _append_log(path: Path, rec: dict) -> None:
     """One JSON line per step; a full disk is a one-line error, not a traceback."""
     try:

@@ -7,7 +7,6 @@ validation PA and CA logged during the run (the EMA weights, FPC on the run's va
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import matplotlib
@@ -15,10 +14,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from scorepa_viz.train import read_log  # noqa: E402
+
 
 def window_means(log: Path, window: int) -> tuple[list[int], list[float]]:
     """(last step of each window, mean loss over it) from one log.jsonl."""
-    losses = [json.loads(line)["loss"] for line in log.read_text().splitlines() if line.strip()]
+    losses = [r["loss"] for r in read_log(log)]
     steps, means = [], []
     for start in range(0, len(losses) - window + 1, window):
         steps.append(start + window)
@@ -28,8 +29,7 @@ def window_means(log: Path, window: int) -> tuple[list[int], list[float]]:
 
 def validation(log: Path) -> tuple[list[int], list[float], list[float]]:
     """(step, PA %, CA %) of every validation logged in one log.jsonl."""
-    rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-    rows = [r for r in rows if "val" in r]
+    rows = [r for r in read_log(log) if "val" in r]
     return [r["step"] for r in rows], [r["val"]["pa"] for r in rows], [r["val"]["ca"] for r in rows]
 
 

@@ -14,6 +14,7 @@ from scorepa_viz.checkpoint import CheckpointError, load_checkpoint, save_checkp
 from scorepa_viz.data.generate import generate_records
 from scorepa_viz.data.h5format import write_shapes
 from scorepa_viz.model import ModelConfig, ScoreNet
+from scorepa_viz.train import read_log
 
 TINY = ["--score-net.feat-len", "16", "--score-net.pointnet-channels", "8", "16", "--score-net.encoder-points", "32",
         "--bglobal-net.feat-len", "16", "--bglobal-net.pointnet-channels", "8", "16", "--bglobal-net.encoder-points", "32",
@@ -39,7 +40,7 @@ def test_training_logs_and_exports_a_loadable_checkpoint(cli, train_file, tmp_pa
     out = tmp_path / "run"
     r = cli("train", "--category", "chair", "--data", train_file, "--out", out, "--steps", "4", *TINY)
     assert r.returncode == 0, r.stderr[-2000:]
-    log = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines()]
+    log = read_log(out / "log.jsonl")
     assert [e["step"] for e in log] == [1, 2, 3, 4]
     assert all(e["loss"] > 0 for e in log) and "val" in log[-1]
     loaded = load_checkpoint(out / "chair.safetensors", category="chair", kind="score")

@@ -94,7 +94,7 @@ class Panels:
 
         self._shape_folder(gui, category, tuple(categories) or (category,), n_shapes, has_meshes, has_bglobal,
                            list(part_counts))
-        self._sampler_folder(gui, defaults, k, category)
+        self._sampler_folder(gui, defaults, k)
         self._progress_folder(gui)
         self._timeline_folder(gui)
         self._record_folder(gui)
@@ -125,10 +125,10 @@ class Panels:
                                                 hint="The deterministic B-Global baseline's single answer, right of the samples")
             self.gui_frame_camera = gui.add_button("Frame all")
 
-    def _sampler_folder(self, gui: viser.GuiApi, defaults: SamplerConfig, k: int, category: str) -> None:
+    def _sampler_folder(self, gui: viser.GuiApi, defaults: SamplerConfig, k: int) -> None:
         with gui.add_folder("Sampler"):
             self.gui_preset = gui.add_dropdown(
-                "Preset", (*PRESETS, CUSTOM), initial_value=defaults.preset_name(category),
+                "Preset", (*PRESETS, CUSTOM), initial_value=defaults.preset_name(self.category),
                 hint="default: the paper's N 250 + C_F 50, K 4 in about a second. quality: N 500, twice the "
                      "time, more samples with every part placed. custom: the knobs below match neither")
             # One control per SamplerConfig field, named gui_<field> (gui_sampler, gui_steps, ...).
