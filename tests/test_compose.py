@@ -193,3 +193,36 @@ def test_two_way_merges_shapes_above_their_count_and_cuts_those_below(category):
     # Nearer the drawn count than merging alone, and the fine end fills.
     assert np.abs(after - drawn).mean() < 0.6 * np.abs(one[:, 2] - one[:, 0]).mean()
     assert (after >= 15).sum() > (one[:, 2] >= 15).sum()
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_a_draft_rounds_no_edge_until_finished_and_finishes_into_the_shape_compose_makes(category):
+    from scorepa_viz.data.synthetic import compose_draft
+    from scorepa_viz.data.synthetic.common import _is_box
+    softened = 0
+    for seed in range(12):  # lamps have few boxes: seeds 10 and 11 soften some
+        draft = compose_draft(category, np.random.default_rng(seed))
+        shape = compose_raw_shape(category, np.random.default_rng(seed))
+        assert draft.count == len(shape.parts)
+        finished = draft.finish()
+        assert [p.label for p in finished.parts] == [p.label for p in shape.parts]
+        assert [p.template_key for p in finished.parts] == [p.template_key for p in shape.parts]
+        for a, b in zip(finished.parts, shape.parts):
+            assert np.array_equal(a.template.vertices, b.template.vertices) and np.array_equal(a.transform, b.transform)
+        boxes = [tpl for tpl, _, _ in draft._parts if _is_box(tpl)]
+        if draft.soft > 0 and boxes:  # the draft holds sharp boxes; the finished shape has them rounded
+            softened += 1
+            assert not any(_is_box(p.template) for p in finished.parts)
+    assert softened >= 1
+
+
+def test_contacts_are_those_of_every_pair_of_points_compared():
+    rec = generate_record("chair", 5, 0)
+    world = assembled_points(rec.part_pcs.astype(np.float64), rec.part_poses.astype(np.float64))
+    P = rec.num_parts
+    for i in range(P):
+        for j in range(P):
+            if i != j:
+                d2 = ((world[i][:, None, :] - world[j][None, :, :]) ** 2).sum(-1)
+                assert bool(rec.contact_points[i, j, 0]) == bool(d2.min() < 1e-3), (i, j)
+    assert rec.contact_points[..., 0].sum() >= P - 1  # a chair's parts hold together

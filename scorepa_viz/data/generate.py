@@ -13,7 +13,7 @@ import numpy as np
 
 from .granularity import COARSE_P, merge_parts, split_parts
 from .process import ShapeRecord, process_raw_shape
-from .synthetic import GENERATORS, MAX_PARTS, MIN_PARTS, compose_raw_shape, generate_raw_shape
+from .synthetic import GENERATORS, MAX_PARTS, MIN_PARTS, compose_draft, generate_raw_shape
 
 
 def shape_seed(seed: int, index: int) -> np.random.SeedSequence:
@@ -110,13 +110,13 @@ def even_part_counts(category: str, rng: np.random.Generator, held_out: tuple[st
     """
     target = int(rng.integers(MIN_PARTS, MAX_PARTS + 1))
     best = None
-    for k in range(tries):
-        raw = compose_raw_shape(category, rng, held_out, required)
-        if best is None or abs(len(raw.parts) - target) < abs(len(best.parts) - target):
-            best = raw
-        if len(best.parts) == target or (k + 1 >= EVEN_TRIES and len(best.parts) > target):
+    for k in range(tries):  # drafts: only the one kept is finished (its edges rounded)
+        draft = compose_draft(category, rng, held_out, required)
+        if best is None or abs(draft.count - target) < abs(best.count - target):
+            best = draft
+        if best.count == target or (k + 1 >= EVEN_TRIES and best.count > target):
             break
-    return best, target
+    return best.finish(), target
 
 
 def generate_records(category: str, num: int, seed: int, start: int = 0, coarse_p: float = COARSE_P,

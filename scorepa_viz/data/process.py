@@ -74,15 +74,16 @@ def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD) -> np.
         if radius == 0:
             out[i] = 1.0  # a point at the origin is its own mirror image
             continue
-        tree = cKDTree(pc)
-        for k in range(3):
-            mirror = pc.copy()
-            mirror[:, k] = -mirror[:, k]
-            # The mirror to the cloud and back are one term: a reflection M keeps distances, so the
-            # nearest point of the mirror to p is as far as the nearest point of the cloud to M p.
-            # One tree and one query per plane, not two.
-            there = tree.query(mirror)[0].mean()
-            out[i, k] = float(there / radius < threshold)  # (there + back) / (2 radius), back = there
+        # Unbalanced, uncompacted: a quarter faster to build and query here, and the nearest
+        # distances are exact either way.
+        tree = cKDTree(pc, balanced_tree=False, compact_nodes=False)
+        # The mirror to the cloud and back are one term: a reflection M keeps distances, so the
+        # nearest point of the mirror to p is as far as the nearest point of the cloud to M p.
+        # One tree, and one query for the three planes' mirrors, not six.
+        mirrors = np.repeat(pc[None], 3, axis=0)  # (3, N, 3): mirror k flips coordinate k
+        mirrors[[0, 1, 2], :, [0, 1, 2]] *= -1
+        there = tree.query(mirrors.reshape(-1, 3))[0].reshape(3, -1).mean(axis=1)
+        out[i] = (there / radius < threshold).astype(np.float32)  # (there + back) / (2 radius), back = there
     return out
 
 
@@ -113,7 +114,7 @@ def compute_contact_points(part_pcs: np.ndarray, part_poses: np.ndarray,
     """Contact points (P, P, 4) from the ground-truth assembly of clouds (P, N, 3) and poses (P, 7)."""
     P = part_pcs.shape[0]
     world = assembled_points(part_pcs.astype(np.float64), part_poses.astype(np.float64))
-    trees = [cKDTree(w) for w in world]
+    trees: dict[int, cKDTree] = {}  # built for the parts some near pair queries
     # Two clouds are no nearer than the gap between their bounding boxes: pairs whose gap is clearly
     # past the threshold are skipped unqueried (the same contacts; most pairs of a many-part shape).
     lo, hi = world.min(axis=1), world.max(axis=1)
@@ -124,7 +125,11 @@ def compute_contact_points(part_pcs: np.ndarray, part_poses: np.ndarray,
         for j in range(i + 1, P):
             if not near[i, j]:
                 continue
-            dist, idx = trees[j].query(world[i], k=1)
+            if j not in trees:
+                trees[j] = cKDTree(world[j])
+            # Bounded: a point with nothing of part j within reach gets inf, so only the near ones are searched.
+            # The nearest pair is the same whenever it is a contact, and there is none when all are inf.
+            dist, idx = trees[j].query(world[i], k=1, distance_upper_bound=float(np.sqrt(threshold)) * (1 + 1e-6))
             a = int(np.argmin(dist))
             if dist[a] ** 2 < threshold:
                 contacts[i, j] = (1.0, *part_pcs[i, a])

@@ -27,7 +27,7 @@ from .compose import Grammar, Plan
 from .primitives import _chance
 
 __all__ = ["CATEGORIES", "GENERATORS", "GRAMMARS", "MAX_PARTS", "MIN_PARTS", "REGISTRY", "Family", "Grammar", "Plan",
-           "RawPart", "RawShape", "choose_family", "compose_raw_shape", "families", "family_weights",
+           "RawPart", "RawShape", "choose_family", "compose_draft", "compose_raw_shape", "families", "family_weights",
            "generate_raw_shape", "grammar_tags"]
 
 GENERATORS = ("grammar", "families")  # the compositional generator (the default), the v1-v3 families
@@ -118,4 +118,13 @@ def compose_raw_shape(category: str, rng: np.random.Generator, held_out: Iterabl
     Its `family` is the plan's name ("support=legs seat=slab back=slats_v arms=none +apron").
     Raise ValueError for an unknown category or tag, or tags no plan can satisfy.
     """
-    return _grammar(category).generate(rng, held_out, required)
+    return compose_draft(category, rng, held_out, required).finish()
+
+
+def compose_draft(category: str, rng: np.random.Generator, held_out: Iterable[str] = (),
+                  required: Iterable[str] = ()) -> _Builder:
+    """`compose_raw_shape` before its builder's `finish`: `.count` parts, `.finish()` the RawShape.
+
+    The same draws of `rng` as compose_raw_shape, and the same shape once finished.
+    """
+    return _grammar(category).draft(rng, held_out, required)

@@ -46,23 +46,18 @@ class _Builder:
 
     soft: edge rounding of box parts, as a fraction of each box's smallest half extent (0: sharp
     edges); every copy of a template gets the same rounded template, so copies stay equivalent.
+    The rounding waits for `finish`: a builder whose part count is all that is wanted (the drafts
+    of `generate.even_part_counts`) never pays for it.
     """
 
     def __init__(self, category: str, family: str, soft: float = 0.0):
         self.category, self.family = category, family
         self.soft = soft
+        # Each template is held here until finish, so no id in _keys can be reused by a later template.
         self._parts: list[tuple[trimesh.Trimesh, np.ndarray, str]] = []
         self._keys: dict[int, int] = {}
-        self._rounded: dict[int, tuple[trimesh.Trimesh, trimesh.Trimesh]] = {}  # id -> (sharp, rounded)
 
     def add(self, template: trimesh.Trimesh, transform: np.ndarray, label: str) -> None:
-        if self.soft > 0 and _is_box(template):
-            # Keyed by id, so the sharp box is kept alive with its rounded copy: a freed box's id can
-            # be reused by the next box, which would then get the wrong rounded shape.
-            if id(template) not in self._rounded:
-                ext = np.ptp(template.vertices, axis=0)
-                self._rounded[id(template)] = (template, _rounded_box(ext, self.soft * ext.min() / 2))
-            template = self._rounded[id(template)][1]
         self._keys.setdefault(id(template), len(self._keys))
         self._parts.append((template, np.asarray(transform, float), label))
 
@@ -74,14 +69,25 @@ class _Builder:
     def count(self) -> int:
         return len(self._parts)
 
+    def _softened(self) -> dict[int, trimesh.Trimesh]:
+        """id of each template -> the mesh the shape gets: its box rounded when `soft`, else itself."""
+        out = {}
+        for tpl, _, _ in self._parts:
+            if id(tpl) not in out:
+                rounded = self.soft > 0 and _is_box(tpl)
+                ext = np.ptp(tpl.vertices, axis=0) if rounded else None
+                out[id(tpl)] = _rounded_box(ext, self.soft * ext.min() / 2) if rounded else tpl
+        return out
+
     def finish(self) -> RawShape:
         n = len(self._parts)
         assert MIN_PARTS <= n <= MAX_PARTS, f"{self.family}: {n} parts"
+        mesh = self._softened()
         # Drop the shape onto the floor: splayed legs and caster wheels make the lowest point hard
         # to know in advance.
-        min_y = min((tpl.vertices @ t[:3, :3].T + t[:3, 3])[:, 1].min() for tpl, t, _ in self._parts)
+        min_y = min((mesh[id(tpl)].vertices @ t[:3, :3].T + t[:3, 3])[:, 1].min() for tpl, t, _ in self._parts)
         lift = _translate(0, -min_y, 0)
-        parts = [RawPart(tpl, lift @ t, label, self._keys[id(tpl)]) for tpl, t, label in self._parts]
+        parts = [RawPart(mesh[id(tpl)], lift @ t, label, self._keys[id(tpl)]) for tpl, t, label in self._parts]
         return RawShape(self.category, self.family, parts)
 
 

@@ -101,7 +101,11 @@ class Grammar:
                          f"and has {sorted(required)}")
 
     def generate(self, rng: np.random.Generator, held_out: Iterable[str] = (), required: Iterable[str] = ()) -> RawShape:
-        """One shape: a plan drawn with `rng`, then built with the same generator.
+        """One shape: a plan drawn with `rng`, then built with the same generator (`draft`, finished)."""
+        return self.draft(rng, held_out, required).finish()
+
+    def draft(self, rng: np.random.Generator, held_out: Iterable[str] = (), required: Iterable[str] = ()) -> _Builder:
+        """One shape's builder before `finish`: its parts placed, its part count known, no edge rounded yet.
 
         A build that comes out over MAX_PARTS (a plank top over a double drawer cabinet, say) is
         drawn again, plan and all: a long `data generate` must not stop on one unlucky draw.
@@ -112,7 +116,7 @@ class Grammar:
             b = _Builder(self.category, plan.name, soft=float(rng.uniform(0.2, 0.7)) if rng.random() < 0.5 else 0.0)
             self.build(b, rng, plan)
             if b.count <= MAX_PARTS:
-                return b.finish()
+                return b
         raise ValueError(f"no {self.category} plan with {sorted(required)} builds within {MAX_PARTS} parts")
 
 
