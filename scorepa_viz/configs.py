@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal, Optional
 import tyro
 
 from .constants import Category
-from .sampler_settings import SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
+from .sampler_settings import PRESETS, SAMPLER_KNOBS, TUNED_SNR, SamplerConfig
 
 Precision = Literal["fp32", "bf16"]
 CHROMIUM = "/usr/bin/chromium"  # Debian's chromium: the one browser the headless commands drive (never downloaded)
@@ -46,7 +46,8 @@ def _sampler_flags() -> type:
     """A dataclass of SamplerConfig's fields as `--sampler.<field>` flags (the sampler's name as `--sampler`).
 
     Generated from SamplerConfig, so a new field is a new flag. A field whose default differs by
-    category (r) defaults to None here: the category's value (SamplerConfig.for_category).
+    category (r) defaults to None here: the category's value (SamplerConfig.for_category). One
+    more flag, `--sampler.preset`, names a preset (sampler_settings.PRESETS; `given_knobs`).
     """
     hints = typing.get_type_hints(SamplerConfig)
     paper = SamplerConfig()
@@ -66,6 +67,9 @@ def _sampler_flags() -> type:
                           field(default=f.default)))
         else:
             specs.append((f.name, Annotated[kind, tyro.conf.arg(help=knob.label)], field(default=f.default)))
+    specs.append(("preset", Annotated[Optional[Literal[tuple(PRESETS)]], tyro.conf.arg(
+        help=f"a named set of knobs ({', '.join(PRESETS)}: the viewer's Preset menu); a knob given beside it "
+             "wins over it")], field(default=None)))
     flags = make_dataclass("SamplerFlags", specs, frozen=True)
     flags.__module__ = __name__
     return flags
@@ -75,8 +79,17 @@ SamplerFlags = _sampler_flags()
 
 
 def given_knobs(sampler: Any) -> dict:
-    """The knobs `sampler` (SamplerFlags) sets, without those left to the category; a SamplerConfig sets all."""
-    return {k: v for k, v in asdict(sampler).items() if v is not None}
+    """The knobs `sampler` (SamplerFlags) sets, without those left to the category; a SamplerConfig sets all.
+
+    With `--sampler.preset`, the preset's knobs in place of those left at their flag defaults (a
+    knob the command line gives at its default value is not told apart from one not given).
+    """
+    knobs = {k: v for k, v in asdict(sampler).items() if v is not None and k != "preset"}
+    if getattr(sampler, "preset", None) is not None:
+        defaults = SamplerFlags()
+        knobs.update({k: v for k, v in PRESETS[sampler.preset].items()
+                      if knobs.get(k) == getattr(defaults, k, None)})
+    return knobs
 
 
 def sampler_config(sampler: Any, category: str) -> SamplerConfig:

@@ -74,3 +74,21 @@ def test_the_sampler_flags_leave_the_category_s_snr_to_the_category_and_a_script
     own = SamplerConfig(steps=7, snr=0.5)
     assert sampler_config(own, "chair") is own
     assert sampler_config(None, "table") == SamplerConfig.for_category("table")
+
+
+def test_a_sampler_preset_on_the_command_line_sets_its_knobs_and_a_knob_given_beside_it_wins():
+    quality = cli.parse("eval --category lamp --sampler.preset quality".split())
+    assert sampler_config(quality.sampler, "lamp") == SamplerConfig.preset("lamp", "quality")
+    both = cli.parse("eval --category lamp --sampler.preset quality --sampler.steps 300 --sampler.snr 0.3".split())
+    assert sampler_config(both.sampler, "lamp") == SamplerConfig.for_category("lamp", steps=300, snr=0.3)
+    view = cli.parse("--category chair --sampler.preset quality".split())
+    assert view.start_state().sampler["steps"] == 500 and "preset" not in view.start_state().sampler
+    assert sampler_config(SamplerFlags(), "chair").preset_name("chair") == "default"
+
+
+def test_an_unknown_sampler_preset_is_refused_with_the_names_it_could_be(capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.parse("eval --category chair --sampler.preset fastest".split())
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "fastest" in err and "quality" in err
