@@ -67,6 +67,9 @@ RECIPES = {
                   "(shipped: the paper's 3 EdgeConv layers)", {"score_net": ATTENTION_NET}),
     "attention_no_rel": ("part attention without the relative-translation bias",
                          {"score_net": replace(ATTENTION_NET, relative_bias=False)}),
+    "attention_rel_values": ("part attention whose messages also carry the sender's translation from the receiver "
+                             "(relative values; shipped: the logit bias only)",
+                             {"score_net": replace(ATTENTION_NET, relative_values=True)}),
     "stretch_0.15": ("each training shape stretched per axis by up to 15 % (labels kept true; shipped: none)",
                      {"stretch": 0.15}),
     "attention_stretch": ("part attention, and each training shape stretched per axis by up to 15 %",

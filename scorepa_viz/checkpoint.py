@@ -112,7 +112,7 @@ _INT = {"feat_len": (2, 1 << 16), "instance_dim": (1, 1 << 10), "num_edgeconv": 
 _CHOICES = {"graph": GRAPHS, "instance_label": INSTANCE_LABELS, "net": NETS}
 _SCHEMA_FIELDS = {"score": ("feat_len", "pointnet_channels", "instance_dim", "num_edgeconv", "fourier_scale",
                             "encoder_points", "graph", "instance_label", "net", "heads", "attention_layers",
-                            "relative_bias"),
+                            "relative_bias", "relative_values"),
                   "bglobal": ("feat_len", "pointnet_channels", "instance_dim", "encoder_points", "instance_label")}
 _REQUIRED = ("feat_len", "pointnet_channels", "instance_dim", "encoder_points")  # the rest have legacy defaults
 MAX_CHANNELS = 1 << 14
@@ -180,7 +180,7 @@ def _field_error(name: str, value) -> str | None:
     elif name in _CHOICES:
         if value not in _CHOICES[name]:
             return f"must be one of {', '.join(_CHOICES[name])}, got {_short(value)}"
-    elif name == "relative_bias":
+    elif name in ("relative_bias", "relative_values"):
         if not isinstance(value, bool):
             return f"must be true or false, got {_short(value)}"
     return None

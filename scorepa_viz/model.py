@@ -100,6 +100,7 @@ class ModelConfig(NetConfig):
     heads: int = 4  # attention heads (net "attention" only)
     attention_layers: int = 4  # attention blocks (net "attention" only)
     relative_bias: bool = True  # attention logits biased by relative part translation (net "attention")
+    relative_values: bool = False  # attention messages carry relative part translation too (net "attention")
 
     LEGACY = {"graph": "self-loops", "instance_label": "rank"}
 
@@ -322,7 +323,8 @@ class ScoreNet(nn.Module):
         self.pose_encoder = nn.Linear(6, F)
         self.time_embed = nn.Sequential(GaussianFourierProjection(F, config.fourier_scale), nn.Linear(F, F))
         if config.net == "attention":
-            self.attention = PartAttention(F, I, F, config.heads, config.attention_layers, config.relative_bias)
+            self.attention = PartAttention(F, I, F, config.heads, config.attention_layers, config.relative_bias,
+                                           config.relative_values)
             self.convs = nn.ModuleList()
         else:
             in_dim = F + F + F + I  # [h, time embedding, part feature, instance label]
@@ -477,6 +479,7 @@ class ScoreNet(nn.Module):
         t_terms, scale = self.time_terms(t, cond)
         # Node terms: a plain matmul and in-place adds (addmm with a (B * P, 2H) addend is slower).
         terms = (poses.reshape(B * P, -1) @ cache["pose_weight"]).view(B, P, -1).add_(cache["static0"])
+        h = None  # layer k's input, from layer k - 1 (layer 0 has its terms already)
         for k, conv in enumerate(self.convs):
             if k:
                 w = cache["node_weights"][k]

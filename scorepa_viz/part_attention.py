@@ -21,10 +21,16 @@ from torch import nn
 REL_HIDDEN = 32  # width of the relative-translation bias MLP (per pair, so kept small)
 
 
+def relative_translations(trans: torch.Tensor) -> torch.Tensor:
+    """(B, P, 3) translations -> (B, P_i, P_j, 4): t_j - t_i and its length."""
+    d = trans[:, None, :, :] - trans[:, :, None, :]
+    return torch.cat([d, d.norm(dim=-1, keepdim=True)], dim=-1)
+
+
 class AttentionBlock(nn.Module):
     """x + MHA(LN(x) + time) then x + MLP(LN(x)): (B, P, D) tokens -> (B, P, D)."""
 
-    def __init__(self, dim: int, heads: int):
+    def __init__(self, dim: int, heads: int, relative_values: bool = False):
         super().__init__()
         if dim % heads:
             raise ValueError(f"attention width {dim} is not a multiple of its {heads} heads")
@@ -36,16 +42,26 @@ class AttentionBlock(nn.Module):
         self.norm2 = nn.LayerNorm(dim)
         # SiLU, not GELU: the same role, and GELU's erf took a quarter of a sampler update on this CPU.
         self.mlp = nn.Sequential(nn.Linear(dim, 2 * dim), nn.SiLU(), nn.Linear(2 * dim, dim))
+        # Relative values (Shaw et al. 2018): each message also carries where its sender sits from the
+        # receiver, as EdgeConv's edge features x_j - x_i do, instead of the sender's absolute pose only.
+        self.rel_value = nn.Linear(REL_HIDDEN, dim) if relative_values else None
 
-    def forward(self, x: torch.Tensor, t_shift: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, t_shift: torch.Tensor, bias: torch.Tensor,
+                pair: torch.Tensor | None = None) -> torch.Tensor:
         """x: (B, P, D); t_shift: (B, 1, D) this block's time shift (`self.time` of the time token);
-        bias: (B, heads, P, P) additive logits, -inf on the keys that are padding."""
+        bias: (B, heads, P, P) additive logits, -inf on the keys that are padding; pair: (B, P, P,
+        REL_HIDDEN) features of t_j - t_i (`PartAttention.pair_features`), used with relative values."""
         B, P, D = x.shape
         h = self.norm1(x) + t_shift
         q, k, v = self.qkv(h).view(B, P, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4)  # 3 x (B, H, P, D/H)
         # Attention written out: with a handful of parts, CPU SDPA's kernel set-up cost more than its maths.
         logits = (q @ k.transpose(-1, -2)) * (D // self.heads) ** -0.5 + bias  # (B, H, P, P)
-        a = logits.softmax(-1) @ v  # (B, H, P, D/H)
+        attn = logits.softmax(-1)
+        a = attn @ v  # (B, H, P, D/H)
+        if self.rel_value is not None:
+            # (B, P, P, D) -> (B, H, P_i, P_j, D/H), summed over the senders j by their attention
+            rel = self.rel_value(pair).view(B, P, P, self.heads, D // self.heads).permute(0, 3, 1, 2, 4)
+            a = a + (attn.unsqueeze(-1) * rel).sum(-2)
         x = x + self.proj(a.transpose(1, 2).reshape(B, P, D))
         return x + self.mlp(self.norm2(x))
 
@@ -54,17 +70,19 @@ class PartAttention(nn.Module):
     """The attention head of the score network: (poses, time embedding, static tokens) -> (B, P, 6).
 
     feat_len: the part feature and time embedding width F; instance_dim: I; dim: token width;
-    heads, layers: of the transformer; relative_bias: add the relative-translation logit bias.
+    heads, layers: of the transformer; relative_bias: add the relative-translation logit bias;
+    relative_values: messages carry the relative translation too (`AttentionBlock.rel_value`).
     """
 
     def __init__(self, feat_len: int, instance_dim: int, dim: int, heads: int, layers: int,
-                 relative_bias: bool = True):
+                 relative_bias: bool = True, relative_values: bool = False):
         super().__init__()
         self.heads = heads
         self.pose_in = nn.Linear(6, dim)
         self.static_in = nn.Linear(feat_len + instance_dim, dim)  # [part feature, instance label]
         self.time_in = nn.Linear(feat_len, dim)
-        self.blocks = nn.ModuleList(AttentionBlock(dim, heads) for _ in range(layers))
+        self.blocks = nn.ModuleList(AttentionBlock(dim, heads, relative_values) for _ in range(layers))
+        self.pair_in = nn.Sequential(nn.Linear(4, REL_HIDDEN), nn.ReLU()) if relative_values else None
         self.rel = (nn.Sequential(nn.Linear(4, REL_HIDDEN), nn.ReLU(), nn.Linear(REL_HIDDEN, heads))
                     if relative_bias else None)
         self.norm = nn.LayerNorm(dim)
@@ -80,10 +98,12 @@ class PartAttention(nn.Module):
         if self.rel is None:
             bias = trans.new_zeros(B, self.heads, P, P)
         else:
-            d = trans[:, None, :, :] - trans[:, :, None, :]  # (B, P_i, P_j, 3): t_j - t_i
-            pair = torch.cat([d, d.norm(dim=-1, keepdim=True)], dim=-1)  # (B, P, P, 4)
-            bias = self.rel(pair).permute(0, 3, 1, 2)  # (B, heads, P, P)
+            bias = self.rel(relative_translations(trans)).permute(0, 3, 1, 2)  # (B, heads, P, P)
         return bias.masked_fill(~valid[:, None, None, :], float("-inf"))
+
+    def pair_features(self, trans: torch.Tensor) -> torch.Tensor | None:
+        """trans: (B, P, 3) scaled translations -> (B, P, P, REL_HIDDEN) for the relative values, or None."""
+        return None if self.pair_in is None else self.pair_in(relative_translations(trans))
 
     def time_terms(self, temb: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """temb: (B, F) swished time embedding -> (the time token (B, 1, D), each block's shift (B, 1, D))."""
@@ -99,7 +119,8 @@ class PartAttention(nn.Module):
         t_tok, shifts = time
         x = self.pose_in(scaled) + static + t_tok  # (B, P, D)
         bias = self.logit_bias(scaled[..., :3], valid)
+        pair = self.pair_features(scaled[..., :3])
         for block, shift in zip(self.blocks, shifts):
-            x = block(x, shift, bias)
+            x = block(x, shift, bias, pair)
         out = self.out(self.norm(x))
         return out.masked_fill(~valid[..., None], 0.0)

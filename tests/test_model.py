@@ -23,12 +23,18 @@ def make_inputs(B=2, P=5, N=64, seed=0):
     return pcs, instance, poses, t
 
 
+# Each net, and the attention net with relative values (issue 26's lever), for the tests every net must pass.
+VARIANTS = (*NETS, "attention+relative_values")
+
+
 def small_model(seed=0, net="edgeconv"):
+    """A small ScoreNet of net `net` (a VARIANTS name: "attention+relative_values" sets that field too)."""
     torch.manual_seed(seed)
-    return ScoreNet(replace(SMALL, net=net)).eval()
+    net, *flags = net.split("+")
+    return ScoreNet(replace(SMALL, net=net, **{f: True for f in flags})).eval()
 
 
-@pytest.mark.parametrize("net", NETS)
+@pytest.mark.parametrize("net", VARIANTS)
 def test_output_is_permutation_equivariant_over_parts(net):
     model = small_model(net=net)
     pcs, inst, poses, t = make_inputs()
@@ -40,7 +46,7 @@ def test_output_is_permutation_equivariant_over_parts(net):
     assert torch.allclose(out[:, perm], out_p, atol=1e-5)
 
 
-@pytest.mark.parametrize("net", NETS)
+@pytest.mark.parametrize("net", VARIANTS)
 def test_padding_never_changes_a_real_part(net):
     model = small_model(net=net)
     pcs, inst, poses, t = make_inputs(B=1, P=4)
@@ -244,3 +250,33 @@ def test_an_unknown_net_is_a_one_line_error():
     with pytest.raises(ValueError, match="unknown net 'mlp'"):
         ModelConfig(net="mlp")
 
+
+
+def test_relative_values_carry_where_parts_sit_from_each_other_and_leave_the_shipped_net_as_it_was():
+    plain, rel = small_model(net="attention"), small_model(net="attention+relative_values")
+    assert not any("rel_value" in n or "pair_in" in n for n, _ in plain.named_parameters())  # shipped weights load
+    assert all(b.rel_value is not None for b in rel.attention.blocks)
+    pcs, inst, poses, t = make_inputs(B=1, P=4)
+    trans = poses[..., :3]
+    shifted = trans + torch.tensor([1.0, -2.0, 0.5])
+    with torch.no_grad():
+        assert torch.allclose(rel.attention.pair_features(trans), rel.attention.pair_features(shifted), atol=1e-5)
+        # The relative values change the score: zeroing them gives another function.
+        valid = torch.ones(1, 4, dtype=torch.bool)
+        a = rel(poses, t, pcs, inst, valid)
+        for block in rel.attention.blocks:
+            block.rel_value.weight.zero_(), block.rel_value.bias.zero_()
+        assert (a - rel(poses, t, pcs, inst, valid)).abs().max() > 1e-5
+    assert ModelConfig.from_dict({k: v for k, v in replace(SMALL, net="attention").to_dict().items()
+                                  if k != "relative_values"}).relative_values is False
+
+
+def test_a_checkpoint_with_relative_values_saves_and_loads_the_same_function(tmp_path):
+    model = small_model(net="attention+relative_values")
+    save_checkpoint(tmp_path / "a.safetensors", model, {"category": "chair", "kind": "score"})
+    loaded = load_checkpoint(tmp_path / "a.safetensors", category="chair", kind="score").model
+    assert loaded.config.relative_values is True
+    pcs, inst, poses, t = make_inputs(B=1, P=3)
+    valid = torch.ones(1, 3, dtype=torch.bool)
+    with torch.no_grad():
+        assert torch.allclose(model(poses, t, pcs, inst, valid), loaded(poses, t, pcs, inst, valid))
