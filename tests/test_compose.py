@@ -226,3 +226,42 @@ def test_contacts_are_those_of_every_pair_of_points_compared():
                 d2 = ((world[i][:, None, :] - world[j][None, :, :]) ** 2).sum(-1)
                 assert bool(rec.contact_points[i, j, 0]) == bool(d2.min() < 1e-3), (i, j)
     assert rec.contact_points[..., 0].sum() >= P - 1  # a chair's parts hold together
+
+
+def _surface_distance(mesh, points):
+    """(N,) distance of each point to the nearest of the mesh's triangles, every pair compared."""
+    import trimesh
+    tri, F, N = mesh.triangles, len(mesh.faces), len(points)
+    tiled = np.tile(points, (F, 1))
+    closest = trimesh.triangles.closest_point(np.repeat(tri, N, axis=0), tiled)
+    return np.linalg.norm(closest - tiled, axis=1).reshape(F, N).min(axis=0)
+
+
+def test_vertex_mirror_planes_are_true_mirror_planes_and_only_add_flags_the_sampled_test_missed():
+    import trimesh
+    from scorepa_viz.data.process import SYM_POINTS, mesh_mirror_planes, part_symmetry
+    box = trimesh.creation.box((0.4, 0.1, 0.3))
+    assert mesh_mirror_planes(box.vertices).all()
+    wedge = trimesh.convex.convex_hull([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0.2, 0.1, 0.3]])
+    wedge.apply_translation(-wedge.bounds.mean(0))
+    assert not mesh_mirror_planes(wedge.vertices).any()
+    rng = np.random.default_rng(0)
+    added = 0
+    for category in ("chair", "lamp"):  # lamp 0 of seed 11 has shades the sampled test called asymmetric
+        gen_seed, _, merge_seed = generate.shape_seed(11, 0).spawn(3)
+        raw = generate.grammar_shape(category, np.random.default_rng(gen_seed), np.random.default_rng(merge_seed))[2]
+        for part in raw.parts:
+            to_box, _ = trimesh.bounds.oriented_bounds(part.template)
+            canon = part.template.copy()
+            canon.apply_transform(to_box)
+            planes = mesh_mirror_planes(canon.vertices)
+            dense = trimesh.sample.sample_surface(canon, SYM_POINTS, seed=rng)[0]
+            sampled = part_symmetry(dense[None])[0].astype(bool)
+            fast = part_symmetry(dense[None], known=planes[None])[0].astype(bool)
+            assert (fast >= sampled).all() and (fast == (sampled | planes)).all()
+            added += int((fast & ~sampled).sum())
+            for k in np.flatnonzero(planes):  # the mirrored surface lies on the surface
+                mirrored = dense[:100].copy()
+                mirrored[:, k] *= -1
+                assert _surface_distance(canon, mirrored).max() < 1e-9 * np.ptp(dense, 0).max()
+    assert added >= 1

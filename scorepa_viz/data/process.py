@@ -9,7 +9,9 @@
 - contact points [P, P, 4]: for each ordered pair, the closest point pair of the assembled clouds;
   in contact when its squared distance < 1e-3; [flag, point on part i in part i's frame];
 - sym [P, 3]: sym[i, k] = 1 when part i's canonical cloud is mirror-symmetric about the plane
-  x_k = 0 (DGL's criterion, `part_symmetry`), so that a part placed mirrored counts as placed.
+  x_k = 0 (DGL's criterion, `part_symmetry`), so that a part placed mirrored counts as placed; a
+  plane that maps the part mesh's vertices onto themselves (`mesh_mirror_planes`) is flagged
+  without the sampled test, which misses it on large thin parts such as lamp shades.
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ class ShapeRecord:
         return int(self.part_pcs.shape[0])
 
 
-def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD) -> np.ndarray:
+def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD, known: np.ndarray | None = None) -> np.ndarray:
     """Mirror symmetry of canonical clouds (P, N, 3) -> (P, 3) float32 flags.
 
     sym[i, k] = 1 when cloud i and its mirror image about the plane x_k = 0 are close: the mean
@@ -65,11 +67,17 @@ def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD) -> np.
     over the sum of the two clouds' maximum radii, is below `threshold` (DGL's criterion).
     Clouds of random surface points need a few thousand points for the criterion to hold on
     symmetric parts (`SYM_POINTS`); processing tests the part mesh, not the stored cloud.
+    known: (P, 3) bool, planes already known to be mirror planes (`mesh_mirror_planes`): flagged
+    without a test.
     """
     if part_pcs.ndim != 3 or part_pcs.shape[-1] != 3:
         raise ValueError(f"part_pcs must have shape (P, N, 3), got {part_pcs.shape}")
-    out = np.zeros((part_pcs.shape[0], 3), dtype=np.float32)
+    known = np.zeros((part_pcs.shape[0], 3), bool) if known is None else np.asarray(known, bool)
+    out = known.astype(np.float32)
     for i, pc in enumerate(part_pcs.astype(np.float64)):
+        planes = np.flatnonzero(~known[i])
+        if not planes.size:
+            continue
         radius = float(np.linalg.norm(pc, axis=1).max())
         if radius == 0:
             out[i] = 1.0  # a point at the origin is its own mirror image
@@ -79,11 +87,34 @@ def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD) -> np.
         tree = cKDTree(pc, balanced_tree=False, compact_nodes=False)
         # The mirror to the cloud and back are one term: a reflection M keeps distances, so the
         # nearest point of the mirror to p is as far as the nearest point of the cloud to M p.
-        # One tree, and one query for the three planes' mirrors, not six.
-        mirrors = np.repeat(pc[None], 3, axis=0)  # (3, N, 3): mirror k flips coordinate k
-        mirrors[[0, 1, 2], :, [0, 1, 2]] *= -1
-        there = tree.query(mirrors.reshape(-1, 3))[0].reshape(3, -1).mean(axis=1)
-        out[i] = (there / radius < threshold).astype(np.float32)  # (there + back) / (2 radius), back = there
+        # One tree, and one query for the planes' mirrors, not two a plane.
+        mirrors = np.repeat(pc[None], len(planes), axis=0)  # mirror m flips coordinate planes[m]
+        mirrors[np.arange(len(planes)), :, planes] *= -1
+        there = tree.query(mirrors.reshape(-1, 3))[0].reshape(len(planes), -1).mean(axis=1)
+        out[i, planes] = (there / radius < threshold).astype(np.float32)  # (there + back) / (2 radius), back = there
+    return out
+
+
+MIRROR_TOLERANCE = 1e-7  # of a part's radius: how far a mirrored vertex may land from a vertex
+
+
+def mesh_mirror_planes(vertices: np.ndarray, tolerance: float = MIRROR_TOLERANCE) -> np.ndarray:
+    """(3,) bool: the planes x_k = 0 that map a canonical mesh's vertices (V, 3) onto themselves.
+
+    Boxes, cylinders, turned and rounded parts in their box frame are mirror-symmetric by
+    construction: their vertex set shows it exactly, in a search of a few hundred vertices instead
+    of the sampled test's thousands of points. Only the planes this finds are skipped by that test.
+    """
+    v = np.asarray(vertices, np.float64)
+    radius = float(np.linalg.norm(v, axis=1).max()) if len(v) else 0.0
+    if radius == 0:
+        return np.ones(3, bool)
+    tree = cKDTree(v)
+    out = np.zeros(3, bool)
+    for k in range(3):
+        mirror = v.copy()
+        mirror[:, k] = -mirror[:, k]
+        out[k] = tree.query(mirror)[0].max() <= tolerance * radius
     return out
 
 
@@ -176,7 +207,7 @@ def process_raw_shape(raw, shape_id: str, seed: int) -> ShapeRecord:
         pts, _ = trimesh.sample.sample_surface(canon, NUM_POINTS, seed=rng)
         dense, _ = trimesh.sample.sample_surface(canon, SYM_POINTS, seed=rng)
         templates[part.template_key] = (to_box, np.asarray(extents, dtype=np.float64), canon, pts,
-                                        part_symmetry(dense[None])[0])
+                                        part_symmetry(dense[None], known=mesh_mirror_planes(canon.vertices)[None])[0])
 
     poses_m = [part.transform @ np.linalg.inv(templates[part.template_key][0]) for part in parts]
     extents = np.stack([templates[p.template_key][1] for p in parts])
