@@ -5,6 +5,7 @@ a shape with a transformer over part tokens. Each token is [pose code, part feat
 plus the time embedding; every block is pre-norm multi-head self-attention and an MLP, and the
 attention logits of part i to part j get a learned bias from their relative translation t_j - t_i,
 so where parts sit relative to each other is seen directly instead of through a max over edges.
+With `relative_values` (off in the shipped checkpoints) each message carries a code of t_j - t_i too.
 
 Poses enter scaled by c_in = 1 / sqrt(1 + sigma_t^2) (Karras et al. 2022's input preconditioning),
 so that tokens keep unit scale from sigma_t = 25 down to 0; the output is divided by sigma_t as the

@@ -59,7 +59,8 @@ class ShapeRecord:
         return int(self.part_pcs.shape[0])
 
 
-def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD, known: np.ndarray | None = None) -> np.ndarray:
+def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD,
+                  known: np.ndarray | None = None) -> np.ndarray:
     """Mirror symmetry of canonical clouds (P, N, 3) -> (P, 3) float32 flags.
 
     sym[i, k] = 1 when cloud i and its mirror image about the plane x_k = 0 are close: the mean
@@ -82,8 +83,8 @@ def part_symmetry(part_pcs: np.ndarray, threshold: float = SYM_THRESHOLD, known:
         if radius == 0:
             out[i] = 1.0  # a point at the origin is its own mirror image
             continue
-        # Unbalanced, uncompacted: a quarter faster to build and query here, and the nearest
-        # distances are exact either way.
+        # Unbalanced, uncompacted: a fifth faster to build and query here (11.2 against 14.0 ms for a
+        # box's 5000 points and three mirrors), and the nearest distances are exact either way.
         tree = cKDTree(pc, balanced_tree=False, compact_nodes=False)
         # The mirror to the cloud and back are one term: a reflection M keeps distances, so the
         # nearest point of the mirror to p is as far as the nearest point of the cloud to M p.
