@@ -96,7 +96,7 @@ def interruptible() -> Iterator[None]:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
             return
-        if _in_finaliser(frame):  # raised here, Interrupted would only be printed: send it again shortly
+        if _in_finaliser(frame) or _in_h5py(frame):  # raised there, Interrupted would be lost: send it again shortly
             threading.Timer(0.01, os.kill, (owner, signum)).start()
             return
         if seen:  # the second signal: clean-up is taking too long, or hangs
@@ -124,6 +124,17 @@ def _in_finaliser(frame) -> bool:
     while frame is not None:
         code = frame.f_code
         if code.co_name == "__del__" or os.path.basename(code.co_filename) in _FINALISER_FILES:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _in_h5py(frame) -> bool:
+    """Whether `frame` runs inside h5py, whose compiled type conversions report an exception raised
+    under them as their own TypeError ("Operation not defined for data type class"): a SIGTERM that
+    landed in a file's attribute write ended `data generate` with status 1 and a traceback, not 143."""
+    while frame is not None:
+        if f"{os.sep}h5py{os.sep}" in frame.f_code.co_filename:
             return True
         frame = frame.f_back
     return False

@@ -827,3 +827,19 @@ def test_help_into_a_reader_that_left_prints_no_traceback(args):
         os.close(write_end)
     assert "Traceback" not in r.stderr and "BrokenPipeError" not in r.stderr, r.stderr[-2000:]
     assert r.returncode in (0, 1), r.returncode
+
+
+def test_a_signal_that_lands_inside_h5py_is_sent_again_once_h5py_has_returned():
+    # h5py's compiled conversions turn an exception raised under them into a TypeError, so the handler
+    # must not raise there: it defers, as for a finaliser (the mechanism the test above drives).
+    from types import SimpleNamespace as Frame
+    from scorepa_viz.signals import _in_h5py
+
+    def frame(path, back=None):
+        return Frame(f_code=Frame(co_filename=path, co_name="f"), f_back=back)
+
+    ours = frame("/repo/scorepa_viz/data/h5format.py")
+    assert _in_h5py(frame("/venv/lib/python3.11/site-packages/h5py/_hl/attrs.py", ours))
+    assert _in_h5py(frame("/repo/scorepa_viz/x.py", frame("/venv/site-packages/h5py/_hl/files.py")))
+    assert not _in_h5py(frame("/venv/site-packages/numpy/core/numeric.py", ours))
+    assert not _in_h5py(None)
