@@ -121,20 +121,21 @@ def _in_finaliser(frame) -> bool:
     """Whether `frame` runs inside a `__del__` or a weakref callback, where Python prints an exception
     ("Exception ignored in ...") and carries on instead of raising it: a signal landing in one, as
     a SIGTERM did once while a cache dropped an entry, would be lost."""
-    while frame is not None:
-        code = frame.f_code
-        if code.co_name == "__del__" or os.path.basename(code.co_filename) in _FINALISER_FILES:
-            return True
-        frame = frame.f_back
-    return False
+    return _on_stack(frame, lambda code: code.co_name == "__del__"
+                     or os.path.basename(code.co_filename) in _FINALISER_FILES)
 
 
 def _in_h5py(frame) -> bool:
     """Whether `frame` runs inside h5py, whose compiled type conversions report an exception raised
     under them as their own TypeError ("Operation not defined for data type class"): a SIGTERM that
     landed in a file's attribute write ended `data generate` with status 1 and a traceback, not 143."""
+    return _on_stack(frame, lambda code: f"{os.sep}h5py{os.sep}" in code.co_filename)
+
+
+def _on_stack(frame, test) -> bool:
+    """Whether `test(code)` holds for the code of `frame` or of any frame that called it."""
     while frame is not None:
-        if f"{os.sep}h5py{os.sep}" in frame.f_code.co_filename:
+        if test(frame.f_code):
             return True
         frame = frame.f_back
     return False

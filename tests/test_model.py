@@ -235,11 +235,13 @@ def test_the_attention_net_sees_where_parts_are_relative_to_each_other():
     assert torch.allclose(bias, model.attention.logit_bias(shifted, valid), atol=1e-5)
 
 
-def test_an_attention_checkpoint_saves_and_loads_the_same_function(tmp_path):
-    model = small_model(net="attention")
+@pytest.mark.parametrize("net", [v for v in VARIANTS if v.startswith("attention")])
+def test_an_attention_checkpoint_saves_and_loads_the_same_function(tmp_path, net):
+    model = small_model(net=net)
     save_checkpoint(tmp_path / "a.safetensors", model, {"category": "chair", "kind": "score"})
     loaded = load_checkpoint(tmp_path / "a.safetensors", category="chair", kind="score").model
     assert loaded.config.net == "attention"
+    assert loaded.config.relative_values is ("relative_values" in net)
     pcs, inst, poses, t = make_inputs(B=1, P=3)
     valid = torch.ones(1, 3, dtype=torch.bool)
     with torch.no_grad():
@@ -270,13 +272,3 @@ def test_relative_values_carry_where_parts_sit_from_each_other_and_leave_the_shi
     assert ModelConfig.from_dict({k: v for k, v in replace(SMALL, net="attention").to_dict().items()
                                   if k != "relative_values"}).relative_values is False
 
-
-def test_a_checkpoint_with_relative_values_saves_and_loads_the_same_function(tmp_path):
-    model = small_model(net="attention+relative_values")
-    save_checkpoint(tmp_path / "a.safetensors", model, {"category": "chair", "kind": "score"})
-    loaded = load_checkpoint(tmp_path / "a.safetensors", category="chair", kind="score").model
-    assert loaded.config.relative_values is True
-    pcs, inst, poses, t = make_inputs(B=1, P=3)
-    valid = torch.ones(1, 3, dtype=torch.bool)
-    with torch.no_grad():
-        assert torch.allclose(model(poses, t, pcs, inst, valid), loaded(poses, t, pcs, inst, valid))
