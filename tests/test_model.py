@@ -271,4 +271,3 @@ def test_relative_values_carry_where_parts_sit_from_each_other_and_leave_the_shi
         assert (a - rel(poses, t, pcs, inst, valid)).abs().max() > 1e-5
     assert ModelConfig.from_dict({k: v for k, v in replace(SMALL, net="attention").to_dict().items()
                                   if k != "relative_values"}).relative_values is False
-
